@@ -1,0 +1,36 @@
+# make run | make test | make figures | make ui. Each sets up what it needs first;
+# set-up is skipped when pyproject.toml and scripts/setup_system.sh are unchanged.
+VENV := .venv
+PY := $(VENV)/bin/python
+PYTHON ?= python3
+INSTALLED := $(VENV)/.installed
+SYSTEM_OK := $(VENV)/.system-ok
+FIGURE_ARGS := $(if $(EXPERIMENT),--experiment $(EXPERIMENT)) $(if $(TRACKING_URI),--tracking-uri $(TRACKING_URI)) $(if $(OUT),--out $(OUT))
+
+.PHONY: setup run test figures ui clean
+
+setup: $(SYSTEM_OK)
+
+$(INSTALLED): pyproject.toml
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --disable-pip-version-check -e .
+	touch $@
+
+$(SYSTEM_OK): $(INSTALLED) scripts/setup_system.sh
+	bash scripts/setup_system.sh $(PY)
+	touch $@
+
+run: setup
+	$(PY) -m platform.run $(ARGS)
+
+test: setup
+	$(PY) -m pytest -q $(PYTEST_ARGS)
+
+figures: setup
+	$(PY) -m platform.report.figures $(FIGURE_ARGS)
+
+ui: setup
+	$(VENV)/bin/mlflow ui --backend-store-uri sqlite:///$(CURDIR)/mlruns/mlflow.db --port 5000
+
+clean:
+	rm -rf outputs multirun reports/figures

@@ -1,0 +1,15 @@
+"""Learning algorithms. They know nothing of Hydra or MLflow: plain values in, actions out."""
+from __future__ import annotations
+
+from agents.base import Agent
+
+AGENTS = ("sac", "ppo")
+
+
+def make_agent(name: str, obs_space, action_space, params: dict, seed: int, device: str = "cpu") -> Agent:
+    """Builds the agent ``name`` from its hyperparameters ``params`` (a plain dict)."""
+    if name in ("sac", "ppo"):
+        from agents.sb3 import SB3Agent
+
+        return SB3Agent(name, obs_space, action_space, params, seed, device)
+    raise ValueError(f"unknown agent {name!r}; known: {', '.join(AGENTS)}")

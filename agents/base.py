@@ -1,0 +1,18 @@
+"""The surface the training loop uses; every agent implements exactly this."""
+from __future__ import annotations
+
+from typing import Protocol
+
+import numpy as np
+
+
+class Agent(Protocol):
+    def act(self, obs: dict[str, np.ndarray], explore: bool) -> np.ndarray:
+        """An action in [-1, 1]^m; ``explore`` False gives the evaluation (deterministic) action."""
+
+    def observe(self, obs: dict, action: np.ndarray, reward: float, next_obs: dict,
+                terminated: bool, truncated: bool) -> None:
+        """Records one transition; ``action`` is what ``act`` returned for ``obs``."""
+
+    def update(self) -> dict[str, float]:
+        """Learns from what it has observed (as many updates as are due); returns metrics."""

@@ -1,0 +1,2 @@
+# The full method, nothing removed.
+name: none

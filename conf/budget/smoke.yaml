@@ -1,0 +1,8 @@
+# CI-sized: finishes in seconds per job on 2 CPU cores; exercises every code path, learns nothing.
+name: smoke
+total_steps: 300           # env interaction steps of training
+eval_every: 150            # env steps between evaluations (and one at the end)
+eval_episodes: 1           # evaluation episodes, seeds env.eval_seed + 0..n-1
+method_overrides:          # per-method values that must shrink with the budget
+  sac: {learning_starts: 100, batch_size: 64}
+  ppo: {n_steps: 100, batch_size: 50, n_epochs: 2}

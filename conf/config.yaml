@@ -1,0 +1,22 @@
+# One job = one tracked run. Every value a run depends on is in this tree.
+defaults:
+  - method: sac            # becomes cgthwm once the CG-THWM agent lands
+  - env: peg_insertion_side
+  - ablation: none
+  - budget: smoke
+  - tracking: embedded
+  - override hydra/launcher: local
+  - _self_
+
+seed: 0
+device: cpu                # torch device for the agent: cpu | cuda
+torch_threads: null        # null keeps torch's default; set 1 when many jobs share a machine
+
+hydra:
+  job:
+    chdir: false           # jobs run from the repo root; paths in conf/ stay relative to it
+  run:
+    dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}_${method.name}_s${seed}
+  sweep:
+    dir: multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    subdir: ${hydra.job.num}_${method.name}_s${seed}

@@ -1,0 +1,3 @@
+# Jobs run one after another in this process (Hydra's basic launcher).
+defaults:
+  - basic

@@ -1,0 +1,171 @@
+"""Command-line handling that runs before Hydra: integer ranges and a preflight check.
+
+Hydra has no ``seed=0-4`` syntax, so ranges are rewritten to explicit lists first.
+The preflight then composes every job of the sweep and checks it (known method, env,
+..., integer seed, reachable tracking store), so a bad input fails with one line
+before any job starts or any run is created.
+"""
+from __future__ import annotations
+
+import re
+import sys
+from pathlib import Path
+
+from omegaconf import OmegaConf
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+CONF_DIR = REPO_ROOT / "conf"
+PROJECT_GROUPS = ("method", "env", "ablation", "budget", "tracking")
+# Hydra flags that take the next argv item as their value.
+FLAGS_WITH_VALUE = {"-c", "--cfg", "-p", "--package", "-cn", "--config-name",
+                    "-cp", "--config-path", "-cd", "--config-dir", "-i", "--info"}
+INT_RANGE = re.compile(r"^(\d+)-(\d+)$")
+DANGLING_RANGE = re.compile(r"^(\d+-|-|\d+-\D.*)$")  # 0-, -, 0-x
+
+
+class UsageError(Exception):
+    """A bad command line; the message is one line and names the fix."""
+
+
+def split_argv(argv: list[str]) -> tuple[list[str], list[str]]:
+    """Separates Hydra flags (with their values) from ``key=value`` overrides."""
+    flags, overrides = [], []
+    it = iter(argv)
+    for item in it:
+        if item.startswith("-") and "=" not in item:
+            flags.append(item)
+            if item in FLAGS_WITH_VALUE:
+                flags.append(next(it, ""))
+        elif item.startswith("--") and "=" in item:  # --config-name=x
+            flags.append(item)
+        else:
+            overrides.append(item)
+    return flags, overrides
+
+
+def _is_int(text: str) -> bool:
+    try:
+        int(text)
+        return True
+    except ValueError:
+        return False
+
+
+def expand_ranges(overrides: list[str], int_keys: set[str]) -> tuple[list[str], bool]:
+    """Rewrites ``key=A-B`` (inclusive, A <= B, also inside comma lists) to ``key=A,...,B``.
+
+    ``int_keys`` are the config keys whose default is an integer: a value for them that is
+    neither an integer nor a range is an error. Returns the overrides and whether any
+    range was expanded (which implies a multirun).
+    """
+    expanded_any = False
+    result = []
+    for item in overrides:
+        key, sep, value = item.partition("=")
+        if not sep or value.startswith(("[", "{")) or "(" in value:
+            result.append(item)  # lists, dicts and sweep functions pass to Hydra as they are
+            continue
+        plain_key = key.lstrip("+~")
+        elements = []
+        for element in value.split(","):
+            element = element.strip()
+            match = INT_RANGE.match(element)
+            if match:
+                start, stop = int(match.group(1)), int(match.group(2))
+                if start > stop:
+                    raise UsageError(f"'{item}': the range {element} is descending; "
+                                     f"write {plain_key}={stop}-{start}")
+                elements += [str(i) for i in range(start, stop + 1)]
+                expanded_any = True
+            elif (plain_key in int_keys and not _is_int(element)) or DANGLING_RANGE.match(element):
+                raise UsageError(f"'{item}': {element!r} is not an integer or a range A-B; "
+                                 f"write e.g. {plain_key}=0-4 (inclusive) or {plain_key}=3")
+            else:
+                elements.append(element)
+        result.append(f"{key}={','.join(elements)}")
+    return result, expanded_any
+
+
+def _int_keys(cfg) -> set[str]:
+    from platform.tracking import flatten
+
+    flat = flatten(OmegaConf.to_container(cfg, resolve=False))
+    return {k for k, v in flat.items() if isinstance(v, int) and not isinstance(v, bool)}
+
+
+def group_options(group: str) -> list[str]:
+    return sorted(p.stem for p in (CONF_DIR / group).glob("*.yaml"))
+
+
+def _check_group_choices(job_overrides: list[str]) -> None:
+    for item in job_overrides:
+        key, _, value = item.partition("=")
+        key = key.lstrip("+~")
+        if key in PROJECT_GROUPS and value not in group_options(key):
+            options = ", ".join(group_options(key))
+            raise UsageError(f"unknown {key} '{value}': choose one of {options} "
+                             f"(files in conf/{key}/)")
+
+
+def compose(overrides: list[str]):
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    GlobalHydra.instance().clear()
+    try:
+        with initialize_config_dir(config_dir=str(CONF_DIR)):
+            return compose(config_name="config", overrides=overrides)
+    except Exception as exc:  # Hydra's messages are multi-line; keep the first paragraph
+        paragraph = str(exc).strip().split("\n\n")[0] or type(exc).__name__
+        raise UsageError("bad override: " + " ".join(paragraph.split())) from exc
+    finally:
+        GlobalHydra.instance().clear()
+
+
+def _job_override_lists(overrides: list[str]) -> list[list[str]]:
+    """All jobs of a basic sweep, each as its list of overrides."""
+    from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    parsed = OverridesParser.create().parse_overrides(overrides)
+    jobs = BasicSweeper.split_arguments(parsed, max_batch_size=None)
+    return [job for batch in jobs for job in batch]
+
+
+def preflight(argv: list[str]) -> list[str]:
+    """Returns the argv Hydra should see; raises UsageError on a bad command line."""
+    from platform import tracking
+
+    flags, overrides = split_argv(argv)
+    group_selection = [o for o in overrides if o.partition("=")[0].lstrip("+~") in PROJECT_GROUPS
+                       and "," not in o]
+    _check_group_choices(group_selection)
+    overrides, expanded = expand_ranges(overrides, _int_keys(compose(group_selection)))
+    if expanded and not ({"-m", "--multirun"} & set(flags)):
+        flags = ["--multirun"] + flags
+
+    try:
+        jobs = _job_override_lists(overrides)
+    except Exception:  # sweep syntax of another sweeper (e.g. Optuna's interval()): check defaults
+        jobs = [[o for o in overrides if "(" not in o]]
+    checked_uris = set()
+    for job in jobs:
+        _check_group_choices(job)
+        cfg = compose(job)
+        if not isinstance(cfg.seed, int) or cfg.seed < 0:
+            raise UsageError(f"seed must be a non-negative integer, got {cfg.seed!r}")
+        uri = tracking.resolve_uri(cfg.tracking.uri)
+        if uri not in checked_uris:
+            tracking.check_reachable(uri)
+            checked_uris.add(uri)
+    return flags + overrides
+
+
+def run_preflight_or_exit(argv: list[str]) -> list[str]:
+    from platform.tracking import TrackingUnavailable
+
+    try:
+        return preflight(argv)
+    except (UsageError, TrackingUnavailable) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        raise SystemExit(2)

@@ -1,0 +1,120 @@
+"""The collect-learn-evaluate loop, the same for every agent. Read it top to bottom."""
+from __future__ import annotations
+
+import logging
+import random
+import time
+
+import numpy as np
+from omegaconf import DictConfig, OmegaConf
+
+log = logging.getLogger(__name__)
+
+
+def seed_everything(seed: int) -> None:
+    import torch
+
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+
+
+def evaluate(agent, env, n_episodes: int, first_seed: int) -> dict[str, float]:
+    """Deterministic episodes from fixed reset seeds, identical in every evaluation of every run."""
+    returns, lengths, success_once, success_at_end = [], [], [], []
+    for i in range(n_episodes):
+        obs, _ = env.reset(seed=first_seed + i)
+        done, episode_return, length, ever = False, 0.0, 0, False
+        while not done:
+            obs, reward, terminated, truncated, info = env.step(agent.act(obs, explore=False))
+            episode_return += float(reward)
+            length += 1
+            ever = ever or bool(info["success"])
+            done = terminated or truncated
+        returns.append(episode_return)
+        lengths.append(length)
+        success_once.append(float(ever))
+        success_at_end.append(float(info["success"]))
+    return {"eval/success_once": np.mean(success_once), "eval/success_at_end": np.mean(success_at_end),
+            "eval/return": np.mean(returns), "eval/episode_len": np.mean(lengths)}
+
+
+def _eta(seconds: float) -> str:
+    minutes, secs = divmod(int(seconds), 60)
+    hours, minutes = divmod(minutes, 60)
+    return f"{hours}:{minutes:02d}:{secs:02d}"
+
+
+def train(cfg: DictConfig, run) -> float:
+    """Trains ``cfg.method`` on ``cfg.env`` for ``cfg.budget.total_steps``, logging to ``run``.
+
+    Returns the last evaluation's success rate (the objective for sweeps).
+    """
+    from agents import make_agent
+    from platform.tasks import make_env
+
+    seed_everything(cfg.seed)
+    env, eval_env = make_env(cfg.env), make_env(cfg.env)
+    agent = make_agent(cfg.method.name, env.observation_space, env.action_space,
+                       OmegaConf.to_container(cfg.method, resolve=True), seed=cfg.seed, device=cfg.device)
+    budget, tag = cfg.budget, f"[{cfg.method.name} seed={cfg.seed}]"
+    try:
+        obs, _ = env.reset(seed=cfg.seed)
+        episode_return, episode_len, episode_success = 0.0, 0, False
+        update_sums, update_count = {}, 0          # per episode, for the loss metrics
+        update_seconds, timed_updates = 0.0, 0     # per evaluation interval, for perf/update_ms
+        started = interval_start = time.perf_counter()
+        interval_steps, eval_metrics = 0, {}
+        for step in range(1, budget.total_steps + 1):
+            # Collect one transition.
+            action = agent.act(obs, explore=True)
+            next_obs, reward, terminated, truncated, info = env.step(action)
+            agent.observe(obs, action, float(reward), next_obs, terminated, truncated)
+            episode_return += float(reward)
+            episode_len += 1
+            episode_success = episode_success or bool(info["success"])
+            interval_steps += 1
+
+            # Learn from it.
+            tick = time.perf_counter()
+            update_metrics = agent.update()
+            if update_metrics:
+                update_seconds += time.perf_counter() - tick
+                timed_updates += 1
+                update_count += 1
+                for key, value in update_metrics.items():
+                    update_sums[key] = update_sums.get(key, 0.0) + value
+
+            if terminated or truncated:
+                episode = {"train/episode_return": episode_return, "train/episode_len": episode_len,
+                           "train/success_once": float(episode_success),
+                           "train/success_at_end": float(info["success"])}
+                if update_count:
+                    episode |= {f"update/{k.split('/')[-1]}": v / update_count for k, v in update_sums.items()}
+                run.log_metrics(episode, step)
+                obs, _ = env.reset()
+                episode_return, episode_len, episode_success = 0.0, 0, False
+                update_sums, update_count = {}, 0
+            else:
+                obs = next_obs
+
+            # Evaluate on schedule and at the end.
+            if step % budget.eval_every == 0 or step == budget.total_steps:
+                train_seconds = time.perf_counter() - interval_start
+                eval_metrics = evaluate(agent, eval_env, budget.eval_episodes, cfg.env.eval_seed)
+                perf = {"perf/env_steps_per_s": interval_steps / train_seconds,
+                        "perf/eval_s": time.perf_counter() - interval_start - train_seconds}
+                if timed_updates:
+                    perf["perf/update_ms"] = 1000 * update_seconds / timed_updates
+                run.log_metrics(eval_metrics | perf, step)
+                run.flush()
+                elapsed = time.perf_counter() - started
+                log.info("%s step %d/%d | %.1f steps/s | eval success %.2f return %.1f | ETA %s", tag, step,
+                         budget.total_steps, perf["perf/env_steps_per_s"], eval_metrics["eval/success_once"],
+                         eval_metrics["eval/return"], _eta(elapsed / step * (budget.total_steps - step)))
+                interval_start, interval_steps = time.perf_counter(), 0
+                update_seconds, timed_updates = 0.0, 0
+        return float(eval_metrics["eval/success_once"])
+    finally:
+        env.close()
+        eval_env.close()

@@ -1,0 +1,1 @@
+"""MLflow -> pandas -> the paper's figures and tables (written under reports/)."""

@@ -1,0 +1,69 @@
+"""Ranges on the command line, and bad input rejected in one line before any run exists."""
+import pytest
+from mlflow.tracking import MlflowClient
+
+from platform.cli import UsageError, expand_ranges, split_argv
+from tests.helpers import run_platform, sqlite_uri
+
+
+def test_range_expands_inclusive():
+    assert expand_ranges(["seed=0-4"], {"seed"}) == (["seed=0,1,2,3,4"], True)
+
+
+def test_range_inside_a_list_and_on_any_integer_key():
+    assert expand_ranges(["seed=0-1,7", "budget.total_steps=3-3"], {"seed"}) == (
+        ["seed=0,1,7", "budget.total_steps=3"], True)
+
+
+def test_values_that_are_not_ranges_pass_unchanged():
+    overrides = ["method=sac,ppo", "method.learning_rate=1e-4", "seed=3", "env.id=PegInsertionSide-v1",
+                 "method.net_arch=[64,64]", "seed=range(0,3)"]
+    assert expand_ranges(overrides, {"seed"}) == (overrides, False)
+
+
+@pytest.mark.parametrize("bad", ["seed=4-0", "seed=a-b", "seed=0-", "seed=1,0-", "budget.total_steps=1-x"])
+def test_malformed_ranges_raise(bad):
+    with pytest.raises(UsageError):
+        expand_ranges([bad], {"seed", "budget.total_steps"})
+
+
+def test_flags_and_their_values_are_not_overrides():
+    flags, overrides = split_argv(["-m", "--config-name", "config", "seed=0-1", "--cfg", "job"])
+    assert flags == ["-m", "--config-name", "config", "--cfg", "job"]
+    assert overrides == ["seed=0-1"]
+
+
+@pytest.fixture
+def store_with_one_run(tmp_path):
+    """A tracking store that already holds a run: bad input must neither add nor lose runs."""
+    uri = sqlite_uri(tmp_path / "mlflow.db")
+    client = MlflowClient(uri)
+    run_id = client.create_run(client.create_experiment("peg_insertion_side")).info.run_id
+    client.log_metric(run_id, "eval/success_once", 0.5, step=10)
+    return uri, client
+
+
+def _all_runs(client):
+    return client.search_runs([e.experiment_id for e in client.search_experiments()])
+
+
+@pytest.mark.parametrize("bad, expected", [
+    (["seed=4-0"], "descending"),
+    (["seed=a-b"], "not an integer"),
+    (["seed=0-"], "not an integer"),
+    (["-m", "method=sac,nonexistent", "seed=0-1"], "unknown method 'nonexistent'"),
+    (["env=nonexistent"], "unknown env"),
+    (["tracking.uri=http://127.0.0.1:9"], "unreachable"),
+    (["not_a_key=3"], "+not_a_key=3"),
+])
+def test_bad_input_fails_in_one_line_and_creates_no_run(store_with_one_run, bad, expected):
+    uri, client = store_with_one_run
+    before = _all_runs(client)
+    args = bad if any(a.startswith("tracking.uri=") for a in bad) else [*bad, f"tracking.uri={uri}"]
+    result = run_platform(*args, timeout=120)
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and expected in lines[0], result.stderr
+    after = _all_runs(client)
+    assert [r.info.run_id for r in after] == [r.info.run_id for r in before]
+    assert client.get_metric_history(before[0].info.run_id, "eval/success_once")[0].value == 0.5

@@ -1,0 +1,115 @@
+"""The acceptance run: a real ManiSkill3 multirun into MLflow, then ``make figures`` from it."""
+import subprocess
+
+import numpy as np
+import pytest
+from mlflow.tracking import MlflowClient
+
+from tests.helpers import ROOT, run_platform, sqlite_uri
+
+pytestmark = pytest.mark.integration
+TAGS = {"method", "env", "ablation", "seed", "git_commit", "hydra_sweep_dir", "hydra_job_num", "launcher", "host"}
+
+
+@pytest.fixture(scope="module")
+def smoke_multirun(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("smoke")
+    uri = sqlite_uri(tmp / "mlflow.db")
+    result = run_platform("-m", "method=sac,ppo", "seed=0-1", "budget=smoke", f"tracking.uri={uri}",
+                          f"hydra.sweep.dir={tmp / 'multirun'}")
+    assert result.returncode == 0, result.stderr[-3000:]
+    client = MlflowClient(uri)
+    experiment = client.get_experiment_by_name("peg_insertion_side")
+    return tmp, uri, client, client.search_runs([experiment.experiment_id]), result
+
+
+def test_four_finished_runs_with_identity_tags(smoke_multirun):
+    tmp, _, _, runs, _ = smoke_multirun
+    assert len(runs) == 4
+    assert all(r.info.status == "FINISHED" for r in runs)
+    assert all(TAGS <= set(r.data.tags) for r in runs)
+    assert sorted((r.data.tags["method"], r.data.tags["seed"]) for r in runs) == [
+        ("ppo", "0"), ("ppo", "1"), ("sac", "0"), ("sac", "1")]
+    assert {r.data.tags["hydra_sweep_dir"] for r in runs} == {str(tmp / "multirun")}
+    assert sorted(r.data.tags["hydra_job_num"] for r in runs) == ["0", "1", "2", "3"]
+    assert {r.data.tags["env"] for r in runs} == {"peg_insertion_side"}
+
+
+def test_params_are_the_resolved_config_with_budget_overrides(smoke_multirun):
+    _, _, _, runs, _ = smoke_multirun
+    sac = next(r for r in runs if r.data.tags["method"] == "sac")
+    assert sac.data.params["env.id"] == "PegInsertionSide-v1"
+    assert sac.data.params["env.control_mode"] == "pd_ee_delta_pose"
+    assert sac.data.params["method.learning_starts"] == "100"  # smoke budget shrinks it
+    assert sac.data.params["budget.total_steps"] == "300"
+
+
+def test_metrics_keyed_by_env_step(smoke_multirun):
+    _, _, client, runs, _ = smoke_multirun
+    for run in runs:
+        evals = client.get_metric_history(run.info.run_id, "eval/success_once")
+        assert [m.step for m in evals] == [150, 300]
+        for key in ("eval/success_at_end", "eval/return", "eval/episode_len", "perf/env_steps_per_s",
+                    "train/episode_return", "train/success_once"):
+            assert client.get_metric_history(run.info.run_id, key), key
+        assert [m.step for m in client.get_metric_history(run.info.run_id, "train/episode_return")] == [100, 200, 300]
+        assert client.get_metric_history(run.info.run_id, "eval/episode_len")[0].value == 100
+        assert client.get_metric_history(run.info.run_id, "perf/update_ms"), "the agent never updated"
+
+
+def test_config_and_overrides_are_artifacts(smoke_multirun, tmp_path):
+    _, _, client, runs, _ = smoke_multirun
+    names = {a.path for a in client.list_artifacts(runs[0].info.run_id)}
+    assert {"config.yaml", "overrides.txt"} <= names
+    local = client.download_artifacts(runs[0].info.run_id, "overrides.txt", str(tmp_path))
+    text = open(local).read()
+    assert f"seed={runs[0].data.tags['seed']}" in text and f"method={runs[0].data.tags['method']}" in text
+
+
+def test_progress_is_printed_per_evaluation(smoke_multirun):
+    *_, result = smoke_multirun
+    progress = [line for line in result.stderr.splitlines() + result.stdout.splitlines() if "steps/s" in line]
+    assert len(progress) == 8 and all("eval success" in line and "ETA" in line for line in progress)
+
+
+def _expected_curves(client, runs, metric):
+    """Mean and population std over seeds, straight from MLflow."""
+    by_method = {}
+    for run in runs:
+        history = {m.step: m.value for m in client.get_metric_history(run.info.run_id, metric)}
+        by_method.setdefault(run.data.tags["method"], []).append([history[s] for s in sorted(history)])
+    return {m: (np.mean(v, axis=0), np.std(v, axis=0)) for m, v in by_method.items()}
+
+
+@pytest.mark.parametrize("name, metric", [("success_rate", "eval/success_once"), ("eval_return", "eval/return")])
+def test_make_figures_plots_mlflow_means_and_stds(smoke_multirun, name, metric):
+    import pandas as pd
+
+    from platform.report import figures
+
+    tmp, uri, client, runs, _ = smoke_multirun
+    out = tmp / "figures"
+    made = subprocess.run(["make", "figures", "EXPERIMENT=peg_insertion_side", f"TRACKING_URI={uri}", f"OUT={out}"],
+                          cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert made.returncode == 0, made.stderr
+    assert (out / f"{name}.png").stat().st_size > 0 and (out / f"{name}.pdf").stat().st_size > 0
+    expected = _expected_curves(client, runs, metric)
+
+    written = pd.read_csv(out / f"{name}.csv")
+    for method, (mean, std) in expected.items():
+        rows = written[written.label == method].sort_values("step")
+        np.testing.assert_allclose(rows["mean"], mean, rtol=1e-6)
+        np.testing.assert_allclose(rows["std"], std, rtol=1e-6, atol=1e-9)
+        assert list(rows["n"]) == [2, 2]
+
+    curves = figures.load_curves("peg_insertion_side", uri, metric)
+    fig = figures.plot_curves(figures.summarize(curves), curves, "t", metric)
+    ax = fig.axes[0]
+    assert sorted(line.get_label() for line in ax.lines) == ["ppo (n=2 seeds)", "sac (n=2 seeds)"]
+    for line, band in zip(ax.lines, ax.collections):
+        mean, std = expected[line.get_label().split()[0]]
+        np.testing.assert_allclose(line.get_ydata(), mean, rtol=1e-6)
+        vertices = band.get_paths()[0].vertices
+        for x, m, s in zip(line.get_xdata(), mean, std):
+            ys = vertices[np.isclose(vertices[:, 0], x), 1]
+            np.testing.assert_allclose([ys.min(), ys.max()], [m - s, m + s], rtol=1e-6, atol=1e-9)
