@@ -1,5 +1,5 @@
 # make run | make test | make figures | make ui. Each sets up what it needs first;
-# set-up is skipped when pyproject.toml and scripts/setup_system.sh are unchanged.
+# set-up is skipped when pyproject.toml and platform/setup_system.sh are unchanged.
 VENV := .venv
 PY := $(VENV)/bin/python
 PYTHON ?= python3
@@ -16,8 +16,8 @@ $(INSTALLED): pyproject.toml
 	$(PY) -m pip install --quiet --disable-pip-version-check -e .
 	touch $@
 
-$(SYSTEM_OK): $(INSTALLED) scripts/setup_system.sh
-	bash scripts/setup_system.sh $(PY)
+$(SYSTEM_OK): $(INSTALLED) platform/setup_system.sh
+	bash platform/setup_system.sh $(PY)
 	touch $@
 
 run: setup

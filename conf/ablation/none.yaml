@@ -1,2 +1,4 @@
+# @package _global_
 # The full method, nothing removed.
-name: none
+ablation:
+  name: none

@@ -5,6 +5,18 @@ obs_mode: state            # the paper's s_prop: ManiSkill's state vector (43 va
 control_mode: pd_ee_delta_pose   # PD end-effector pose increments (7-dim action)
 reward_mode: dense         # ManiSkill's staged dense reward, shared by every method
 max_episode_steps: 100
+sim_freq: 100              # physics steps per second; haptics are sampled at this rate
+control_freq: 20           # actions per second (sim_freq/control_freq samples per action)
 sim_backend: physx_cpu     # physx_cuda for GPU-batched simulation
 render_backend: auto       # auto: gpu when CUDA is available, else cpu (Mesa lavapipe)
 eval_seed: 1000000         # evaluation episode i resets with seed eval_seed + i, in every run
+
+haptics:                   # the paper's f_t: the last `window` wrench samples (platform/tasks/haptics.py)
+  enabled: true            # false (ablation=haptic) removes the `haptics` key from observations
+  source: observer         # observer: from joint torques and the robot model, as a Franka does | ft_sensor
+  frame: tcp               # tcp | base: axes the wrench is expressed in (torque about the TCP either way)
+  window: 6                # k, samples stacked (newest last); zeros before an episode's first sample
+  force_noise_std: 0.0     # N, white Gaussian noise added per sample
+  torque_noise_std: 0.0    # N*m
+  bias: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]   # constant offset [Fx, Fy, Fz, Tx, Ty, Tz]
+  lowpass_hz: null         # first-order low-pass cutoff; null: unfiltered

@@ -1,4 +1,4 @@
-"""The ManiSkill side: environments and the one observation interface every agent sees."""
-from platform.tasks.maniskill import make_env
+"""The ManiSkill side: environments, haptics, and the one observation interface every agent sees."""
+from platform.tasks.maniskill import make_env, make_vector_env
 
-__all__ = ["make_env"]
+__all__ = ["make_env", "make_vector_env"]

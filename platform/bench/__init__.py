@@ -1,0 +1,1 @@
+"""Benchmarks: scripts that print numbers, each run side by side with its baseline."""

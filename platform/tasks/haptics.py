@@ -1,0 +1,210 @@
+"""Temporal haptics: a 6-axis end-effector wrench sampled at the physics rate, and its k-frame window.
+
+Every sample is the wrench the environment exerts on the end effector (the hand, its fingers
+and whatever they hold), as [Fx, Fy, Fz, Tx, Ty, Tz] in N and N*m, the torque taken about the
+TCP, expressed in the TCP frame (``frame: tcp``) or the robot base frame (``frame: base``).
+
+Sources:
+- ``observer`` (default), as a real Franka estimates it: external joint torques are the model's
+  inverse dynamics M(q)q'' + C(q,q')q' + g(q) (the robot's pinocchio model) minus the measured
+  joint torques, mapped to the TCP through the Jacobian: tau_ext = J^T F. The joint torque
+  sensors are the joint-axis components of PhysX's incoming joint forces, q'' the finite
+  difference of q' over the physics step (exact for PhysX's integrator). CPU simulation only.
+- ``ft_sensor``: an ideal wrist F/T sensor, the hand link's incoming joint force (from link 8),
+  with the weight and linear inertia of the hand subtree compensated as a calibrated sensor
+  would (rotational inertia of the hand, < 0.05 N*m at the motions used here, is neglected).
+  Written batched in torch, so the same code serves CPU and GPU simulation.
+"""
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+HAND_SUBTREE = ("panda_hand", "panda_hand_tcp", "panda_leftfinger", "panda_rightfinger",
+                "camera_base_link", "camera_link")
+
+
+def _short(name: str) -> str:
+    """ManiSkill link names carry scene and robot prefixes: 'scene-0-panda_wristcam_panda_hand'."""
+    for candidate in HAND_SUBTREE + ("panda_link8",):
+        if name.endswith("_" + candidate) or name == candidate:
+            return candidate
+    return name
+
+
+def _robot_gravity(base_env) -> np.ndarray:
+    """ManiSkill disables gravity on robot links (it balances passive forces that way)."""
+    links = base_env.agent.robot.get_links()
+    if all(link._objs[0].disable_gravity for link in links):
+        return np.zeros(3)
+    return np.asarray(base_env.scene.px.get_config().gravity if hasattr(base_env.scene.px, "get_config")
+                      else [0.0, 0.0, -9.81])
+
+
+class WrenchObserver:
+    """External wrench from joint torques and the rigid-body model, one CPU env."""
+
+    def __init__(self, base_env, frame: str):
+        if base_env.gpu_sim_enabled:
+            raise ValueError("haptics.source=observer needs the CPU pinocchio model; "
+                             "with sim_backend=physx_cuda use haptics.source=ft_sensor")
+        self.frame = frame
+        self.px = base_env.agent.robot._objs[0]
+        self.model = self.px.create_pinocchio_model(gravity=_robot_gravity(base_env).tolist())
+        self.tcp = next(link for link in self.px.links if _short(link.name) == "panda_hand_tcp")
+        self.child_links = [joint.child_link.index for joint in self.px.active_joints]
+        self.n_arm = sum(joint.type.startswith("revolute") for joint in self.px.active_joints)
+        self.dt = base_env.scene.px.timestep
+
+    def before_step(self) -> None:
+        self.q, self.v = self.px.get_qpos().copy(), self.px.get_qvel().copy()
+
+    def after_step(self) -> np.ndarray:
+        qacc = (self.px.get_qvel() - self.v) / self.dt
+        # The gripper counts as a rigid load, as in Franka's model: finger joint rates (which
+        # PhysX's contact solver jitters while squeezing) do not enter the arm's dynamics.
+        qvel, qacc[self.n_arm:] = self.v.copy(), 0.0
+        qvel[self.n_arm:] = 0.0
+        tau_model = self.model.compute_inverse_dynamics(self.q, qvel, qacc)
+        # Joint torque sensors: the axis (x of the joint frame) component of the incoming torque.
+        tau_measured = self.px.get_link_incoming_joint_forces()[self.child_links, 3]
+        tau_ext = (tau_model - tau_measured)[: self.n_arm]
+        jac = self.model.compute_single_link_local_jacobian(self.q, self.tcp.index)[:, : self.n_arm]
+        wrench = np.linalg.solve(jac @ jac.T, jac @ tau_ext)  # least squares of tau_ext = J^T F
+        if self.frame == "base":
+            rot = self.tcp.entity_pose.to_transformation_matrix()[:3, :3]
+            wrench = np.concatenate([rot @ wrench[:3], rot @ wrench[3:]])
+        return wrench
+
+
+def subtree_external_wrench(incoming: torch.Tensor, joint_rot: torch.Tensor, joint_pos: torch.Tensor,
+                            masses: torch.Tensor, com_acc: torch.Tensor, com_pos: torch.Tensor,
+                            tcp_pos: torch.Tensor, gravity: torch.Tensor) -> torch.Tensor:
+    """Newton-Euler on the hand subtree: what the environment applies, about the TCP, world axes.
+
+    incoming (N,6): force and torque from link 8 on the hand, in the hand joint's frame, whose
+    rotation and origin are joint_rot (N,3,3) and joint_pos (N,3). masses (L,), com_acc and
+    com_pos (N,L,3) are the subtree links'. Returns (N,6).
+    """
+    force_in = torch.einsum("nij,nj->ni", joint_rot, incoming[:, :3])
+    torque_in = torch.einsum("nij,nj->ni", joint_rot, incoming[:, 3:])
+    inertial = masses[None, :, None] * (com_acc - gravity)  # m (a - g) of every link
+    force_ext = inertial.sum(1) - force_in
+    torque_ext = (torch.linalg.cross(com_pos - tcp_pos[:, None], inertial).sum(1)
+                  - torque_in - torch.linalg.cross(joint_pos - tcp_pos, force_in))
+    return torch.cat([force_ext, torque_ext], dim=1)
+
+
+class WristFTSensor:
+    """Ideal wrist F/T sensor on the hand, batched over N envs; CPU (N = 1) or GPU simulation.
+
+    Reads everything through ManiSkill's batched structs, so this one code path is what runs
+    (and is tested) on the CPU and what runs on physx_cuda.
+    """
+
+    def __init__(self, base_env, frame: str):
+        from mani_skill.utils.structs.pose import Pose
+
+        self.frame, self.env = frame, base_env
+        robot = base_env.agent.robot
+        self.robot = robot
+        self.links = [next(l for l in robot.get_links() if _short(l.name) == name) for name in HAND_SUBTREE]
+        self.hand, self.tcp = self.links[0], self.links[1]
+        self.hand_index = self.hand._objs[0].index
+        hand_joint = next(j for j in robot._objs[0].joints if j.child_link.index == self.hand_index)
+        self.joint_in_hand = Pose.create(hand_joint.get_pose_in_child(), device=base_env.device)
+        bodies = [link._objs[0] for link in self.links]
+        self.com_local = [Pose.create(b.cmass_local_pose, device=base_env.device) for b in bodies]
+        self.masses = torch.tensor([b.mass for b in bodies], dtype=torch.float32, device=base_env.device)
+        self.gravity = torch.as_tensor(_robot_gravity(base_env), dtype=torch.float32, device=base_env.device)
+        self.dt = base_env.scene.px.timestep
+
+    def _com_velocities(self) -> torch.Tensor:
+        return torch.stack([link.linear_velocity for link in self.links], dim=1)
+
+    def before_step(self) -> None:
+        self.v0 = self._com_velocities()
+
+    def after_step(self) -> torch.Tensor:
+        if self.env.gpu_sim_enabled:  # ManiSkill fetches GPU buffers once per control step only
+            self.env.scene._gpu_fetch_all()
+        joint = (self.hand.pose * self.joint_in_hand).to_transformation_matrix()
+        tcp = self.tcp.pose.to_transformation_matrix()
+        com_pos = torch.stack([(link.pose * com).p for link, com in zip(self.links, self.com_local)], dim=1)
+        wrench = subtree_external_wrench(
+            self.robot.get_link_incoming_joint_forces()[:, self.hand_index].to(joint),
+            joint[:, :3, :3], joint[:, :3, 3], self.masses, (self._com_velocities() - self.v0) / self.dt,
+            com_pos, tcp[:, :3, 3], self.gravity)
+        if self.frame == "tcp":  # world axes -> TCP axes: R^T x
+            rot = tcp[:, :3, :3]
+            wrench = torch.cat([torch.einsum("nji,nj->ni", rot, wrench[:, :3]),
+                                torch.einsum("nji,nj->ni", rot, wrench[:, 3:])], dim=1)
+        return wrench
+
+
+SOURCES = {"observer": WrenchObserver, "ft_sensor": WristFTSensor}
+
+
+class HapticStream:
+    """Samples a source at every physics step into a (N, k, 6) window, with bias, noise and a low-pass.
+
+    Hooks into ManiSkill's per-physics-step callbacks, so with sim_freq/control_freq = 100/20 each
+    control step adds 5 samples. The window holds the newest sample last; at an episode start it is
+    zeros (no reading exists before the first physics step), then fills from the right.
+    """
+
+    def __init__(self, base_env, cfg):
+        if cfg.source not in SOURCES:
+            raise ValueError(f"unknown haptics.source {cfg.source!r}; choose one of {', '.join(SOURCES)}")
+        if cfg.frame not in ("tcp", "base"):
+            raise ValueError(f"unknown haptics.frame {cfg.frame!r}; choose tcp or base")
+        if cfg.window < 1:
+            raise ValueError(f"haptics.window must be >= 1, got {cfg.window}")
+        self.env, self.cfg = base_env, cfg
+        device = base_env.device
+        self.noise_std = torch.tensor([cfg.force_noise_std] * 3 + [cfg.torque_noise_std] * 3, device=device)
+        self.bias = torch.tensor(list(cfg.bias), dtype=torch.float32, device=device)
+        dt = 1.0 / base_env.sim_freq
+        self.alpha = 1.0 - np.exp(-2 * np.pi * cfg.lowpass_hz * dt) if cfg.lowpass_hz else 1.0
+        self.generator = torch.Generator(device=device)
+        self.window = torch.zeros(base_env.num_envs, cfg.window, 6, device=device)
+        self.filtered = torch.zeros(base_env.num_envs, 6, device=device)
+        self.fresh = torch.ones(base_env.num_envs, dtype=torch.bool, device=device)
+        self.source = None
+        self._chain(base_env)
+
+    def _chain(self, base_env) -> None:
+        before, after = base_env._before_simulation_step, base_env._after_simulation_step
+
+        def before_step():
+            before()
+            if self.source is not None:
+                self.source.before_step()
+
+        def after_step():
+            after()
+            if self.source is not None:
+                self._push(self.source.after_step())
+
+        base_env._before_simulation_step, base_env._after_simulation_step = before_step, after_step
+
+    def reset(self, seed: int | None, env_mask: torch.Tensor | None = None) -> None:
+        """After the env's reset: rebind to the (possibly rebuilt) scene and clear the window."""
+        self.source = SOURCES[self.cfg.source](self.env, self.cfg.frame)  # handles go stale on reconfigure
+        if seed is not None:
+            self.generator.manual_seed(int(seed))
+        mask = slice(None) if env_mask is None else env_mask
+        self.window[mask] = 0.0
+        self.fresh[mask] = True
+
+    def _push(self, wrench) -> None:
+        wrench = torch.as_tensor(wrench, dtype=torch.float32, device=self.window.device).reshape(-1, 6)
+        wrench = wrench + self.bias
+        if self.noise_std.any():
+            noise = torch.randn(wrench.shape, generator=self.generator, device=wrench.device)
+            wrench = wrench + noise * self.noise_std
+        # First-order low-pass; a fresh episode starts the filter at its first sample.
+        self.filtered = torch.where(self.fresh[:, None], wrench, self.filtered + self.alpha * (wrench - self.filtered))
+        self.fresh[:] = False
+        self.window = torch.roll(self.window, shifts=-1, dims=1)
+        self.window[:, -1] = self.filtered
