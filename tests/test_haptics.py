@@ -163,3 +163,24 @@ def test_reconfigured_scenes_are_still_collected_after_the_gc_freeze():
     gc.collect()
     assert old_scene() is None
     assert gc.get_freeze_count() > 0
+
+
+def test_batched_path_matches_the_single_env_and_clears_windows_on_auto_reset():
+    """The GPU code path (batched torch, ft_sensor), run here on a one-env CPU scene."""
+    import torch
+
+    from platform.tasks.maniskill import make_batched_env
+
+    cfg = compose(["env.haptics.source=ft_sensor", "env.haptics.window=4"]).env
+    batched, single = make_batched_env(cfg, num_envs=1), make_env(cfg)
+    obs, _ = batched.reset(seed=5)
+    single.reset(seed=5)
+    assert obs["haptics"].shape == (1, 4, 6) and not obs["haptics"].any()
+    for t in range(cfg.max_episode_steps):
+        action = sine_motion(t)
+        obs, _, terminated, truncated, _ = batched.step(torch.as_tensor(action)[None])
+        expected, *_ = single.step(action)
+        if t < 3:
+            np.testing.assert_allclose(obs["haptics"][0].numpy(), expected["haptics"], atol=1e-4)
+    assert bool(truncated[0]), "the episode ends at its time limit"
+    assert not obs["haptics"].any(), "the auto-reset env starts with an empty window"

@@ -56,19 +56,23 @@ def _make_maniskill(env_cfg, num_envs: int):
     )
 
 
-class TaskObservation(gym.Wrapper):
-    """ManiSkill's flat state -> ``{"state": vector}`` plus ``"haptics"`` when enabled (one env)."""
+class _ObservationInterface:
+    """ManiSkill's flat state -> ``{"state": ...}`` plus ``"haptics"`` when enabled.
 
-    def __init__(self, env: gym.Env, haptics_cfg):
-        super().__init__(env)
-        spaces = {"state": env.observation_space}
-        self.haptics = None
-        if haptics_cfg.enabled:
-            self.haptics = HapticStream(env.unwrapped, haptics_cfg)
-            spaces["haptics"] = gym.spaces.Box(-np.inf, np.inf, (haptics_cfg.window, 6), np.float32)
-        self.observation_space = gym.spaces.Dict(spaces)
+    One CPU env gives numpy arrays; a GPU-batched env (``batched``) torch tensors with a leading N.
+    """
+
+    batched = False
+
+    def _attach_haptics(self, haptics_cfg) -> None:
+        self.haptics = HapticStream(self.env.unwrapped, haptics_cfg) if haptics_cfg.enabled else None
 
     def _observation(self, state) -> dict:
+        if self.batched:
+            obs = {"state": state}
+            if self.haptics is not None:
+                obs["haptics"] = self.haptics.window.clone()
+            return obs
         obs = {"state": np.asarray(state, dtype=np.float32)}
         if self.haptics is not None:
             obs["haptics"] = self.haptics.window[0].cpu().numpy().copy()
@@ -82,7 +86,29 @@ class TaskObservation(gym.Wrapper):
 
     def step(self, action):
         state, reward, terminated, truncated, info = self.env.step(action)
+        if self.batched and self.haptics is not None:
+            done = torch.as_tensor(terminated | truncated)
+            if done.any():  # those envs were auto-reset: a fresh window for each
+                self.haptics.reset(None, env_mask=done.to(self.haptics.window.device))
         return self._observation(state), reward, terminated, truncated, info
+
+
+class TaskObservation(_ObservationInterface, gym.Wrapper):
+    def __init__(self, env: gym.Env, haptics_cfg):
+        gym.Wrapper.__init__(self, env)
+        self._attach_haptics(haptics_cfg)
+        spaces = {"state": env.observation_space}
+        if self.haptics is not None:
+            spaces["haptics"] = gym.spaces.Box(-np.inf, np.inf, (haptics_cfg.window, 6), np.float32)
+        self.observation_space = gym.spaces.Dict(spaces)
+
+
+class BatchedTaskObservation(_ObservationInterface, gym.vector.VectorWrapper):
+    batched = True
+
+    def __init__(self, env, haptics_cfg):  # env: ManiSkillVectorEnv; its .unwrapped is the ManiSkill env
+        gym.vector.VectorWrapper.__init__(self, env)
+        self._attach_haptics(haptics_cfg)
 
 
 def make_env(env_cfg) -> gym.Env:
@@ -95,34 +121,7 @@ def make_env(env_cfg) -> gym.Env:
     return TaskObservation(env, env_cfg.haptics)
 
 
-class BatchedTaskObservation(gym.Wrapper):
-    """The same dict interface for N GPU-batched envs: torch tensors with a leading N."""
-
-    def __init__(self, env, base_env, haptics_cfg):
-        super().__init__(env)
-        self.haptics = HapticStream(base_env, haptics_cfg) if haptics_cfg.enabled else None
-
-    def _observation(self, state) -> dict:
-        obs = {"state": state}
-        if self.haptics is not None:
-            obs["haptics"] = self.haptics.window.clone()
-        return obs
-
-    def reset(self, *, seed=None, options=None):
-        state, info = self.env.reset(seed=seed, options=options)
-        if self.haptics is not None:
-            self.haptics.reset(seed)
-        return self._observation(state), info
-
-    def step(self, action):
-        state, reward, terminated, truncated, info = self.env.step(action)
-        done = torch.as_tensor(terminated | truncated)
-        if self.haptics is not None and done.any():  # those envs were auto-reset: a fresh window
-            self.haptics.reset(None, env_mask=done.to(self.haptics.window.device))
-        return self._observation(state), reward, terminated, truncated, info
-
-
-def make_vector_env(env_cfg, num_envs: int) -> gym.Env:
+def make_vector_env(env_cfg, num_envs: int):
     """N envs: subprocesses on the CPU (numpy, leading N), or one GPU-batched scene (torch)."""
     if env_cfg.sim_backend == "physx_cpu":
         from omegaconf import OmegaConf
@@ -130,8 +129,14 @@ def make_vector_env(env_cfg, num_envs: int) -> gym.Env:
         plain = OmegaConf.create(OmegaConf.to_container(env_cfg, resolve=True))
         # spawn: SAPIEN and PhysX do not survive a fork of a process that already made an env.
         return gym.vector.AsyncVectorEnv([functools.partial(make_env, plain)] * num_envs, context="spawn")
+    return make_batched_env(env_cfg, num_envs)
+
+
+def make_batched_env(env_cfg, num_envs: int):
+    """One ManiSkill scene simulating ``num_envs`` envs at once (physx_cuda; on physx_cpu only 1),
+    auto-resetting, observations as torch tensors with a leading N."""
     from mani_skill.vector.wrappers.gymnasium import ManiSkillVectorEnv
 
     base = _make_maniskill(env_cfg, num_envs=num_envs)
     vector = ManiSkillVectorEnv(base, num_envs, auto_reset=True, ignore_terminations=True)
-    return BatchedTaskObservation(vector, base.unwrapped, env_cfg.haptics)
+    return BatchedTaskObservation(vector, env_cfg.haptics)
