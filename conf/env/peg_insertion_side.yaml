@@ -10,6 +10,7 @@ control_freq: 20           # actions per second (sim_freq/control_freq samples p
 sim_backend: physx_cpu     # physx_cuda for GPU-batched simulation
 render_backend: auto       # auto: gpu when CUDA is available, else cpu (Mesa lavapipe)
 eval_seed: 1000000         # evaluation episode i resets with seed eval_seed + i, in every run
+task_kwargs: {}           # extra keyword arguments for the ManiSkill env
 
 haptics:                   # the paper's f_t: the last `window` wrench samples (platform/tasks/haptics.py)
   enabled: true            # false (ablation=haptic) removes the `haptics` key from observations

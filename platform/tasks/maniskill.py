@@ -42,7 +42,10 @@ def _render_backend(requested: str) -> str:
 def _make_maniskill(env_cfg, num_envs: int):
     import mani_skill.envs  # noqa: F401  (registers the ManiSkill tasks)
 
+    import platform.tasks.complex_peg_hole.env  # noqa: F401  (registers ComplexPegHole-v1)
+
     _freeze_imported_objects()
+    task_kwargs = dict(env_cfg.get("task_kwargs") or {})
     return gym.make(
         env_cfg.id,
         obs_mode=env_cfg.obs_mode,
@@ -53,6 +56,7 @@ def _make_maniskill(env_cfg, num_envs: int):
         render_backend=_render_backend(env_cfg.render_backend),
         sim_config={"sim_freq": env_cfg.sim_freq, "control_freq": env_cfg.control_freq},
         num_envs=num_envs,
+        **task_kwargs,
     )
 
 

@@ -1,0 +1,164 @@
+"""ComplexPegHole-v1: PegInsertionSide-v1's robot, table and scene with ComplexPeg-Hole objects.
+
+Each (re)configuration draws one dataset object per env (from a tier, from explicit ids, or from
+the whole table), builds the peg and the hole block from its exact convex pieces, and tilts the
+block by the object's pitch and yaw on top of the original's pose randomization; the object's
+roll turns the hole's section about the hole axis. Success, for any object: the peg head is past
+the opening (as in the original, within 15 mm of the block's mid-plane or deeper) and inside the
+hole's cross-section. The dense reward keeps the original's stages in the hole's frame and adds,
+for non-circular sections, the rotation about the hole axis (modulo the section's symmetry).
+"""
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import sapien
+import torch
+from matplotlib.path import Path as PolygonPath
+from mani_skill.envs.tasks.tabletop.peg_insertion_side import PegInsertionSideEnv
+from mani_skill.utils import sapien_utils
+from mani_skill.utils.registration import register_env
+from mani_skill.utils.structs import Actor, Pose
+from shapely import affinity
+
+from platform.tasks.complex_peg_hole.dataset import TIERS, build_table, geometry_of, mesh_files
+
+# Rotations about the hole axis that map a section onto itself (0: any, no alignment needed).
+SYMMETRY = {"circle": 0.0, "triangle": 2 * np.pi / 3, "square": np.pi / 2, "rectangle": np.pi,
+            "pentagon": 2 * np.pi / 5, "hexagon": np.pi / 3, "octagon": np.pi / 4, "cross": np.pi / 2,
+            "L": 2 * np.pi}
+INSERTED_DEPTH = 0.015  # m before the block's mid-plane, as PegInsertionSide-v1
+
+
+def _quat_from_matrix(rot: np.ndarray) -> np.ndarray:
+    from transforms3d.quaternions import mat2quat
+
+    return np.asarray(mat2quat(rot), dtype=np.float32)
+
+
+def _rot(axis: str, angle: float) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    if axis == "x":
+        return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+    if axis == "y":
+        return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
+    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+
+
+def resting_height(rot: np.ndarray, half_width: float) -> float:
+    """Height of a cube's centre (half size `half_width`, rotated by `rot`) whose lowest corner is
+    just above the table."""
+    corners = np.array([[x, y, z] for x in (-half_width, half_width) for y in (-half_width, half_width)
+                        for z in (-half_width, half_width)])
+    return float(-(corners @ rot.T)[:, 2].min() + 1e-3)
+
+
+@register_env("ComplexPegHole-v1", max_episode_steps=100)
+class ComplexPegHoleEnv(PegInsertionSideEnv):
+    def __init__(self, *args, dataset: str | pd.DataFrame | None = None, dataset_size: int = 100_000,
+                 dataset_seed: int = 0, tier: str | None = None, object_ids=None, **kwargs):
+        table = dataset if isinstance(dataset, pd.DataFrame) else (
+            pd.read_parquet(dataset) if dataset else build_table(dataset_size, dataset_seed))
+        if object_ids is not None:
+            table = table[table.object_id.isin(list(object_ids))]
+        elif tier is not None:
+            if tier not in TIERS:
+                raise ValueError(f"unknown tier {tier!r}; choose one of {', '.join(TIERS)}")
+            table = table[table.tier == tier]
+        if table.empty:
+            raise ValueError("no ComplexPeg-Hole object matches the chosen tier/object_ids")
+        self.table = table.reset_index(drop=True)
+        super().__init__(*args, **kwargs)
+
+    def _load_scene(self, options: dict):
+        from mani_skill.utils.scene_builder.table import TableSceneBuilder
+
+        self.table_scene = TableSceneBuilder(self)
+        self.table_scene.build()
+        picks = [int(rng.randint(len(self.table))) for rng in self._batched_episode_rng]
+        self.rows = [self.table.iloc[i] for i in picks]
+        self.shapes = [geometry_of(row) for row in self.rows]
+        pegs, boxes = [], []
+        for i, (row, shape) in enumerate(zip(self.rows, self.shapes)):
+            files = mesh_files(row)
+            pegs.append(self._build_part(files["peg"], f"peg_{i}", i, "#EC7357", kinematic=False))
+            boxes.append(self._build_part(files["block"], f"box_with_hole_{i}", i, "#FFD289", kinematic=True))
+        self.peg = Actor.merge(pegs, "peg")
+        self.box = Actor.merge(boxes, "box_with_hole")
+        self.add_to_state_dict_registry(self.peg)
+        self.add_to_state_dict_registry(self.box)
+
+        half_lengths = torch.tensor([s.peg_half_length for s in self.shapes], dtype=torch.float32)
+        sizes = torch.tensor([r["peg_half_size_mm"] / 1000 for r in self.rows], dtype=torch.float32)
+        self.peg_half_sizes = torch.stack([half_lengths, sizes, sizes], dim=1).to(self.device)
+        self.peg_head_offsets = Pose.create_from_pq(p=torch.nn.functional.pad(half_lengths[:, None], (0, 2)))
+        # The hole frame: at the opening's centre, turned by the roll so that an aligned peg enters.
+        openings = torch.tensor([[0.0, *s.opening] for s in self.shapes], dtype=torch.float32)
+        rolls = torch.tensor(np.array([_quat_from_matrix(_rot("x", s.roll)) for s in self.shapes]))
+        self.box_hole_offsets = Pose.create_from_pq(p=openings, q=rolls)
+        self.box_hole_radii = torch.tensor(
+            [s.hole.exterior.distance(s.hole.centroid) for s in self.shapes], dtype=torch.float32).to(self.device)
+        # The hole section in the hole frame, for the success test.
+        self.hole_paths = [PolygonPath(np.asarray(affinity.rotate(
+            affinity.translate(s.hole, -s.opening[0], -s.opening[1]), -s.roll, origin=(0, 0),
+            use_radians=True).exterior.coords)) for s in self.shapes]
+        self.symmetry = torch.tensor([0.0 if r["hole_shape"] == "circle" else SYMMETRY[r["peg_shape"]]
+                                      for r in self.rows], dtype=torch.float32)
+
+    def _build_part(self, files, name: str, scene_idx: int, color: str, kinematic: bool):
+        builder = self.scene.create_actor_builder()
+        material = sapien.render.RenderMaterial(base_color=sapien_utils.hex2rgba(color), roughness=0.5, specular=0.5)
+        for path in files:
+            builder.add_convex_collision_from_file(str(path))
+            builder.add_visual_from_file(str(path), material=material)
+        builder.initial_pose = sapien.Pose(p=[0, 1 if kinematic else 0, 0.1])
+        builder.set_scene_idxs([scene_idx])
+        actor = builder.build_kinematic(name) if kinematic else builder.build(name)
+        self.remove_from_state_dict_registry(actor)
+        return actor
+
+    def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
+        super()._initialize_episode(env_idx, options)  # the original's randomization of peg, box, robot
+        with torch.device(self.device):
+            pose = self.box.pose
+            positions, quats = pose.p.clone(), pose.q.clone()
+            for i in env_idx.tolist():
+                row = self.rows[i]
+                base = Pose.create_from_pq(q=quats[i:i + 1]).to_transformation_matrix()[0, :3, :3].cpu().numpy()
+                rot = base @ _rot("z", np.deg2rad(row["hole_yaw_deg"])) @ _rot("y", np.deg2rad(row["hole_pitch_deg"]))
+                positions[i, 2] = resting_height(rot, self.shapes[i].block_half_width)
+                quats[i] = torch.as_tensor(_quat_from_matrix(rot), dtype=torch.float32)
+            self.box.set_pose(Pose.create_from_pq(positions, quats))
+
+    def has_peg_inserted(self):
+        head_in_hole = (self.box_hole_pose.inv() * self.peg_head_pose).p
+        points = head_in_hole.cpu().numpy()
+        inside = torch.tensor([path.contains_point(p[1:]) for path, p in zip(self.hole_paths, points)],
+                              device=head_in_hole.device)
+        return (head_in_hole[:, 0] >= -INSERTED_DEPTH) & inside, head_in_hole
+
+    def evaluate(self):
+        info = super().evaluate()
+        info["object_id"] = torch.tensor([int(r["object_id"]) for r in self.rows], device=self.device)
+        return info
+
+    def roll_error(self) -> torch.Tensor:
+        """The peg's rotation about the hole axis away from the nearest aligned one (rad)."""
+        relative = (self.goal_pose.inv() * self.peg.pose).to_transformation_matrix()[:, :3, :3]
+        angle = torch.atan2(relative[:, 2, 1], relative[:, 1, 1])
+        period = self.symmetry.to(angle.device)
+        wrapped = torch.remainder(angle + period / 2, torch.where(period > 0, period, 1.0)) - period / 2
+        return torch.where(period > 0, wrapped.abs(), torch.zeros_like(angle))
+
+    def compute_dense_reward(self, obs, action: torch.Tensor, info: dict):
+        # The original's stages (reach, grasp, align, insert) are already in the hole's frame;
+        # alignment also asks for the right rotation about the axis, insertion requires it.
+        reward = super().compute_dense_reward(obs, action, info)
+        roll = self.roll_error()
+        is_grasped = self.agent.is_grasping(self.peg, max_angle=20)
+        reward = reward + 1.0 * (1 - torch.tanh(4.0 * roll)) * is_grasped
+        reward[info["success"]] = 11
+        return reward
+
+    def compute_normalized_dense_reward(self, obs, action: torch.Tensor, info: dict):
+        return self.compute_dense_reward(obs, action, info) / 11

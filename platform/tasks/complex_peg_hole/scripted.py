@@ -1,0 +1,131 @@
+"""A scripted insertion with privileged state: evidence that ComplexPegHole-v1 objects are solvable.
+
+    python -m platform.tasks.complex_peg_hole.scripted [--per-tier 10]
+
+The peg is placed in the open gripper (held at its tail half, axis along the TCP's x), the
+fingers close, then a proportional controller on pd_ee_delta_pose brings the TCP to where the
+peg lines up with the hole 3 cm before its face, turns it to the hole's roll, and pushes it in
+along the hole axis. Prints the success rate per tier.
+"""
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+import sapien
+
+POS_SCALE, ROT_SCALE = 0.1, 0.1  # pd_ee_delta_pose: an action of 1 moves 0.1 m / turns 0.1 rad
+GAIN = 3.0  # > 1: the arm sags under the peg each step, a plain delta would leave that error
+
+
+def _matrix(pose) -> np.ndarray:
+    return pose.to_transformation_matrix()
+
+
+def _rotvec(rot: np.ndarray) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_matrix(rot).as_rotvec()
+
+
+def _action_towards(tcp: np.ndarray, target: np.ndarray, max_step: float) -> tuple[np.ndarray, float, float]:
+    offset = target[:3, 3] - tcp[:3, 3]
+    distance = float(np.linalg.norm(offset))
+    if distance > max_step:
+        offset *= max_step / distance
+    turn = _rotvec(target[:3, :3] @ tcp[:3, :3].T)  # world-aligned, as the controller applies it
+    action = np.zeros(7, dtype=np.float32)
+    action[:3] = np.clip(GAIN * offset / POS_SCALE, -1, 1)
+    action[3:6] = np.clip(-GAIN * turn / ROT_SCALE, -1, 1)  # measured: +a turns the TCP by -a about world axes
+    action[6] = -1  # keep the gripper closed
+    return action, distance, float(np.linalg.norm(turn))
+
+
+def insert(env, seed: int, max_steps: int = 200) -> bool:
+    """One scripted episode on a raw ComplexPegHole-v1 env (one CPU env); True on success.
+
+    `max_steps` exceeds the RL episode length (100): this is a solvability check, not a baseline.
+    """
+    env.reset(seed=seed)
+    base = env.unwrapped
+    peg, tcp_link = base.peg._objs[0], base.agent.tcp._objs[0]
+    half_length = float(base.peg_half_sizes[0, 0])
+    # Grip the tail half, the peg's z up while the TCP's z points down (the hole frame's z is up).
+    in_hand = sapien.Pose([half_length / 2, 0, 0], [0, 1, 0, 0])
+    previous = base._before_simulation_step
+    holding = {"on": True}
+
+    def hold():
+        previous()
+        if holding["on"]:
+            peg.set_pose(tcp_link.entity_pose * in_hand)
+
+    base._before_simulation_step = hold
+    close = np.array([0, 0, 0, 0, 0, 0, -1], dtype=np.float32)
+    for _ in range(6):
+        env.step(close)
+    holding["on"] = False
+    base._before_simulation_step = previous
+    steps = 6
+
+    goal = _matrix(base.goal_pose.sp)
+    depth = base.shapes[0].block_half_depth
+    # A section with rotational symmetry enters at any of its equivalent rolls: aim at the nearest.
+    period = float(base.symmetry[0])
+    if period > 0:
+        tcp_now = _matrix(tcp_link.entity_pose)
+        grip = np.linalg.inv(_matrix(peg.pose)) @ tcp_now
+        candidates = [goal @ _rotation_x(k * period) for k in range(-int(np.ceil(np.pi / period)),
+                                                                      int(np.ceil(np.pi / period)) + 1)]
+        goal = min(candidates, key=lambda g: np.linalg.norm(_rotvec((g @ grip)[:3, :3] @ tcp_now[:3, :3].T)))
+    # (peg target, largest TCP step, position and turn tolerances to move on)
+    waypoints = [(goal @ _translation([-(depth + 0.03), 0, 0]), 0.03, 0.001, 0.01),
+                 (goal @ _translation([0.01, 0, 0]), 0.008, 0.0, 0.0)]
+    for peg_target, max_step, reach, turn_tolerance in waypoints:
+        while steps < max_steps:
+            # Re-measure the grip every step, so that slip of the peg in the fingers is corrected.
+            tcp_now = _matrix(tcp_link.entity_pose)
+            grip = np.linalg.inv(_matrix(peg.pose)) @ tcp_now
+            action, distance, turn = _action_towards(tcp_now, peg_target @ grip, max_step)
+            _, _, _, _, info = env.step(action)
+            steps += 1
+            if bool(info["success"][0]):
+                return True
+            if distance < reach and turn < turn_tolerance:
+                break
+    return False
+
+
+def _rotation_x(angle: float) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    m = np.eye(4)
+    m[1:3, 1:3] = [[c, -s], [s, c]]
+    return m
+
+
+def _translation(p) -> np.ndarray:
+    m = np.eye(4)
+    m[:3, 3] = p
+    return m
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--per-tier", type=int, default=10)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    import gymnasium as gym
+
+    import platform.tasks.complex_peg_hole.env  # noqa: F401
+    from platform.tasks.complex_peg_hole.dataset import TIERS
+
+    for tier in TIERS:
+        env = gym.make("ComplexPegHole-v1", tier=tier, dataset_size=30_000, obs_mode="state",
+                       control_mode="pd_ee_delta_pose", sim_backend="physx_cpu", render_backend="cpu")
+        outcomes = [insert(env, seed=args.seed + i) for i in range(args.per_tier)]
+        print(f"{tier:7s} scripted insertion success {np.mean(outcomes):.2f} ({sum(outcomes)}/{len(outcomes)})")
+        env.close()
+
+
+if __name__ == "__main__":
+    main()
