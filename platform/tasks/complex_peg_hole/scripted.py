@@ -29,6 +29,7 @@ def _rotvec(rot: np.ndarray) -> np.ndarray:
 
 
 def _action_towards(tcp: np.ndarray, target: np.ndarray, max_step: float) -> tuple[np.ndarray, float, float]:
+    """The pd_ee_delta_pose action towards `target`, its distance and its turn (rad)."""
     offset = target[:3, 3] - tcp[:3, 3]
     distance = float(np.linalg.norm(offset))
     if distance > max_step:
@@ -78,20 +79,23 @@ def insert(env, seed: int, max_steps: int = 200) -> bool:
         candidates = [goal @ _rotation_x(k * period) for k in range(-int(np.ceil(np.pi / period)),
                                                                       int(np.ceil(np.pi / period)) + 1)]
         goal = min(candidates, key=lambda g: np.linalg.norm(_rotvec((g @ grip)[:3, :3] @ tcp_now[:3, :3].T)))
-    # (peg target, largest TCP step, position and turn tolerances to move on)
-    waypoints = [(goal @ _translation([-(depth + 0.03), 0, 0]), 0.03, 0.001, 0.01),
-                 (goal @ _translation([0.01, 0, 0]), 0.008, 0.0, 0.0)]
-    for peg_target, max_step, reach, turn_tolerance in waypoints:
+    # Line up 3 cm before the face until the head is on the hole axis (well within the clearance)
+    # and the peg turned to the hole, then push along the axis to 1 cm past the goal.
+    tau = float(base.rows[0]["clearance_mm"]) / 1000
+    waypoints = [(goal @ _translation([-(depth + 0.03), 0, 0]), 0.03, min(0.0008, 0.5 * tau), 0.003),
+                 (goal @ _translation([0.01, 0, 0]), 0.005, 0.0, 0.0)]
+    for peg_target, max_step, lateral_tolerance, turn_tolerance in waypoints:
         while steps < max_steps:
             # Re-measure the grip every step, so that slip of the peg in the fingers is corrected.
             tcp_now = _matrix(tcp_link.entity_pose)
             grip = np.linalg.inv(_matrix(peg.pose)) @ tcp_now
-            action, distance, turn = _action_towards(tcp_now, peg_target @ grip, max_step)
+            action, _, turn = _action_towards(tcp_now, peg_target @ grip, max_step)
             _, _, _, _, info = env.step(action)
             steps += 1
             if bool(info["success"][0]):
                 return True
-            if distance < reach and turn < turn_tolerance:
+            lateral = float(np.linalg.norm((base.box_hole_pose.inv() * base.peg_head_pose).p[0, 1:]))
+            if lateral < lateral_tolerance and turn < turn_tolerance:
                 break
     return False
 
