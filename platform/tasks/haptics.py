@@ -26,7 +26,7 @@ HAND_SUBTREE = ("panda_hand", "panda_hand_tcp", "panda_leftfinger", "panda_right
 
 def _short(name: str) -> str:
     """ManiSkill link names carry scene and robot prefixes: 'scene-0-panda_wristcam_panda_hand'."""
-    for candidate in HAND_SUBTREE + ("panda_link8",):
+    for candidate in HAND_SUBTREE:
         if name.endswith("_" + candidate) or name == candidate:
             return candidate
     return name
@@ -37,8 +37,7 @@ def _robot_gravity(base_env) -> np.ndarray:
     links = base_env.agent.robot.get_links()
     if all(link._objs[0].disable_gravity for link in links):
         return np.zeros(3)
-    return np.asarray(base_env.scene.px.get_config().gravity if hasattr(base_env.scene.px, "get_config")
-                      else [0.0, 0.0, -9.81])
+    return np.asarray(base_env.scene.px.get_config().gravity, dtype=np.float64)
 
 
 class WrenchObserver:
