@@ -62,8 +62,9 @@ class WrenchObserver:
         qacc = (self.px.get_qvel() - self.v) / self.dt
         # The gripper counts as a rigid load, as in Franka's model: finger joint rates (which
         # PhysX's contact solver jitters while squeezing) do not enter the arm's dynamics.
-        qvel, qacc[self.n_arm:] = self.v.copy(), 0.0
+        qvel = self.v.copy()
         qvel[self.n_arm:] = 0.0
+        qacc[self.n_arm:] = 0.0
         tau_model = self.model.compute_inverse_dynamics(self.q, qvel, qacc)
         # Joint torque sensors: the axis (x of the joint frame) component of the incoming torque.
         tau_measured = self.px.get_link_incoming_joint_forces()[self.child_links, 3]

@@ -45,6 +45,11 @@ def _rot(axis: str, angle: float) -> np.ndarray:
     return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
 
 
+def tilted(base_rot: np.ndarray, row) -> np.ndarray:
+    """The block's rotation: `base_rot` (a heading), then the object's yaw, then its pitch."""
+    return base_rot @ _rot("z", np.deg2rad(row["hole_yaw_deg"])) @ _rot("y", np.deg2rad(row["hole_pitch_deg"]))
+
+
 def resting_height(rot: np.ndarray, half_width: float) -> float:
     """Height of a cube's centre (half size `half_width`, rotated by `rot`) whose lowest corner is
     just above the table."""
@@ -125,7 +130,7 @@ class ComplexPegHoleEnv(PegInsertionSideEnv):
             for i in env_idx.tolist():
                 row = self.rows[i]
                 base = Pose.create_from_pq(q=quats[i:i + 1]).to_transformation_matrix()[0, :3, :3].cpu().numpy()
-                rot = base @ _rot("z", np.deg2rad(row["hole_yaw_deg"])) @ _rot("y", np.deg2rad(row["hole_pitch_deg"]))
+                rot = tilted(base, row)
                 positions[i, 2] = resting_height(rot, self.shapes[i].block_half_width)
                 quats[i] = torch.as_tensor(_quat_from_matrix(rot), dtype=torch.float32)
             self.box.set_pose(Pose.create_from_pq(positions, quats))
