@@ -11,6 +11,7 @@ sim_backend: physx_cpu     # physx_cuda for GPU-batched simulation
 render_backend: auto       # auto: gpu when CUDA is available, else cpu (Mesa lavapipe)
 eval_seed: 1000000         # evaluation episode i resets with seed eval_seed + i, in every run
 task_kwargs: {}           # extra keyword arguments for the ManiSkill env
+annotations_in_obs: false # ComplexPeg-Hole only: the object's annotations as an observation key (the curriculum reads them from info)
 
 haptics:                   # the paper's f_t: the last `window` wrench samples (platform/tasks/haptics.py)
   enabled: true            # false (ablation=haptic) removes the `haptics` key from observations

@@ -1,7 +1,8 @@
 """ManiSkill3 environments behind one interface.
 
 Every agent gets the same observation, a dict: ``state`` (ManiSkill's state vector, the paper's
-s_prop) and, when haptics are on, ``haptics`` (k x 6, see haptics.py). Actions are ManiSkill's,
+s_prop), when haptics are on ``haptics`` (k x 6, see haptics.py), and only when configured
+(``env.annotations_in_obs``) ComplexPeg-Hole's object ``annotations``. Actions are ManiSkill's,
 in [-1, 1]. ``make_env`` gives one CPU env; ``make_vector_env`` N envs, in subprocesses on the
 CPU or batched on the GPU.
 """
@@ -68,18 +69,26 @@ class _ObservationInterface:
 
     batched = False
 
-    def _attach_haptics(self, haptics_cfg) -> None:
-        self.haptics = HapticStream(self.env.unwrapped, haptics_cfg) if haptics_cfg.enabled else None
+    def _attach(self, env_cfg) -> None:
+        self.haptics = HapticStream(self.env.unwrapped, env_cfg.haptics) if env_cfg.haptics.enabled else None
+        self.annotations_in_obs = bool(env_cfg.get("annotations_in_obs", False))
+        if self.annotations_in_obs and not hasattr(self.env.unwrapped, "annotations"):
+            raise ValueError(f"env.annotations_in_obs=true needs a ComplexPeg-Hole task, not {env_cfg.id}; "
+                             "set env=complex_peg_hole or drop the option")
 
     def _observation(self, state) -> dict:
         if self.batched:
             obs = {"state": state}
             if self.haptics is not None:
                 obs["haptics"] = self.haptics.window.clone()
+            if self.annotations_in_obs:
+                obs["annotations"] = self.env.unwrapped.annotations.clone()
             return obs
         obs = {"state": np.asarray(state, dtype=np.float32)}
         if self.haptics is not None:
             obs["haptics"] = self.haptics.window[0].cpu().numpy().copy()
+        if self.annotations_in_obs:
+            obs["annotations"] = self.env.unwrapped.annotations[0].cpu().numpy().copy()
         return obs
 
     def reset(self, *, seed=None, options=None):
@@ -98,21 +107,24 @@ class _ObservationInterface:
 
 
 class TaskObservation(_ObservationInterface, gym.Wrapper):
-    def __init__(self, env: gym.Env, haptics_cfg):
+    def __init__(self, env: gym.Env, env_cfg):
         gym.Wrapper.__init__(self, env)
-        self._attach_haptics(haptics_cfg)
+        self._attach(env_cfg)
         spaces = {"state": env.observation_space}
         if self.haptics is not None:
-            spaces["haptics"] = gym.spaces.Box(-np.inf, np.inf, (haptics_cfg.window, 6), np.float32)
+            spaces["haptics"] = gym.spaces.Box(-np.inf, np.inf, (env_cfg.haptics.window, 6), np.float32)
+        if self.annotations_in_obs:
+            width = self.env.unwrapped.annotations.shape[1]
+            spaces["annotations"] = gym.spaces.Box(-np.inf, np.inf, (width,), np.float32)
         self.observation_space = gym.spaces.Dict(spaces)
 
 
 class BatchedTaskObservation(_ObservationInterface, gym.vector.VectorWrapper):
     batched = True
 
-    def __init__(self, env, haptics_cfg):  # env: ManiSkillVectorEnv; its .unwrapped is the ManiSkill env
+    def __init__(self, env, env_cfg):  # env: ManiSkillVectorEnv; its .unwrapped is the ManiSkill env
         gym.vector.VectorWrapper.__init__(self, env)
-        self._attach_haptics(haptics_cfg)
+        self._attach(env_cfg)
 
 
 def make_env(env_cfg) -> gym.Env:
@@ -122,7 +134,7 @@ def make_env(env_cfg) -> gym.Env:
     # Fixed-length episodes (the paper's 100 steps): success does not end an episode, so
     # success_once and success_at_end are both meaningful and time limits are truncations.
     env = CPUGymWrapper(_make_maniskill(env_cfg, num_envs=1), ignore_terminations=True)
-    return TaskObservation(env, env_cfg.haptics)
+    return TaskObservation(env, env_cfg)
 
 
 def make_vector_env(env_cfg, num_envs: int):
@@ -143,4 +155,4 @@ def make_batched_env(env_cfg, num_envs: int):
 
     base = _make_maniskill(env_cfg, num_envs=num_envs)
     vector = ManiSkillVectorEnv(base, num_envs, auto_reset=True, ignore_terminations=True)
-    return BatchedTaskObservation(vector, env_cfg.haptics)
+    return BatchedTaskObservation(vector, env_cfg)

@@ -2,7 +2,7 @@
 
     python -m platform.dataset card [--n 100000] [--per-tier 4]
 
-Writes reports/dataset/coverage.png, contact_sheet.png and README.md.
+Writes reports/dataset/coverage.png and contact_sheet.png (README.md there is written by hand).
 """
 from __future__ import annotations
 

@@ -94,6 +94,20 @@ def build_table(n: int, seed: int = 0) -> pd.DataFrame:
     return table[COLUMNS]
 
 
+ANNOTATION_AXES = ["hole_roll_deg", "hole_pitch_deg", "hole_yaw_deg", "clearance_mm", "opening_u", "opening_v",
+                   "peg_half_length_mm", "peg_half_size_mm"]
+
+
+def annotation_vector(row) -> np.ndarray:
+    """A row's annotations as numbers: the numeric axes, one-hot peg and hole families, the tier index."""
+    families = geometry.FAMILIES
+    peg, hole = np.zeros(len(families)), np.zeros(len(families))
+    peg[families.index(row["peg_shape"])] = 1
+    hole[families.index(row["hole_shape"])] = 1
+    return np.concatenate([[float(row[a]) for a in ANNOTATION_AXES], peg, hole,
+                           [TIERS.index(row["tier"])]]).astype(np.float32)
+
+
 def geometry_of(row) -> geometry.PegHoleGeometry:
     same = row["hole_shape"] == row["peg_shape"]
     return geometry.build(row["peg_shape"], "same" if same else row["hole_shape"],

@@ -21,13 +21,14 @@ from mani_skill.utils.registration import register_env
 from mani_skill.utils.structs import Actor, Pose
 from shapely import affinity
 
-from platform.tasks.complex_peg_hole.dataset import TIERS, build_table, geometry_of, mesh_files
+from platform.tasks.complex_peg_hole.dataset import TIERS, annotation_vector, build_table, geometry_of, mesh_files
 
 # Rotations about the hole axis that map a section onto itself (0: any, no alignment needed).
 SYMMETRY = {"circle": 0.0, "triangle": 2 * np.pi / 3, "square": np.pi / 2, "rectangle": np.pi,
             "pentagon": 2 * np.pi / 5, "hexagon": np.pi / 3, "octagon": np.pi / 4, "cross": np.pi / 2,
             "L": 2 * np.pi}
 INSERTED_DEPTH = 0.015  # m before the block's mid-plane, as PegInsertionSide-v1
+PEG_TABLE_MARGIN = 0.03  # m between the table and the peg at the goal: room for the fingers below it
 
 
 def _quat_from_matrix(rot: np.ndarray) -> np.ndarray:
@@ -56,6 +57,18 @@ def resting_height(rot: np.ndarray, half_width: float) -> float:
     corners = np.array([[x, y, z] for x in (-half_width, half_width) for y in (-half_width, half_width)
                         for z in (-half_width, half_width)])
     return float(-(corners @ rot.T)[:, 2].min() + 1e-3)
+
+
+def goal_clearance_lift(rot: np.ndarray, centre_height: float, shape, size: float) -> float:
+    """How far to raise a block (rotation `rot`, centre at `centre_height`) so that the peg at the
+    goal, and the fingers that hold its tail, stay PEG_TABLE_MARGIN above the table: a steep hole
+    would otherwise point its peg into the table."""
+    roll = _rot("x", shape.roll)
+    head = np.array([0.0, *shape.opening])
+    corners = np.array([[x, y, z] for x in (-2 * shape.peg_half_length, 0.0) for y in (-size, size)
+                        for z in (-size, size)])  # the peg's box, head at the hole centre
+    lowest = centre_height + ((head + corners @ roll.T) @ rot.T)[:, 2].min()
+    return max(0.0, PEG_TABLE_MARGIN - lowest)
 
 
 @register_env("ComplexPegHole-v1", max_episode_steps=100)
@@ -97,6 +110,10 @@ class ComplexPegHoleEnv(PegInsertionSideEnv):
         sizes = torch.tensor([r["peg_half_size_mm"] / 1000 for r in self.rows], dtype=torch.float32)
         self.peg_half_sizes = torch.stack([half_lengths, sizes, sizes], dim=1).to(self.device)
         self.peg_head_offsets = Pose.create_from_pq(p=torch.nn.functional.pad(half_lengths[:, None], (0, 2)))
+        # The axis can miss the section (an L's corner): success tests a point inside the peg's head.
+        inner = torch.tensor([s.peg_section.representative_point().coords[0] for s in self.shapes],
+                             dtype=torch.float32)
+        self.peg_head_inner_offsets = Pose.create_from_pq(p=torch.cat([half_lengths[:, None], inner], dim=1))
         # The hole frame: at the opening's centre, turned by the roll so that an aligned peg enters.
         openings = torch.tensor([[0.0, *s.opening] for s in self.shapes], dtype=torch.float32)
         rolls = torch.tensor(np.array([_quat_from_matrix(_rot("x", s.roll)) for s in self.shapes]))
@@ -107,6 +124,8 @@ class ComplexPegHoleEnv(PegInsertionSideEnv):
         self.hole_paths = [PolygonPath(np.asarray(affinity.rotate(
             affinity.translate(s.hole, -s.opening[0], -s.opening[1]), -s.roll, origin=(0, 0),
             use_radians=True).exterior.coords)) for s in self.shapes]
+        # For the curriculum (info) and, when configured, for the agent (observation).
+        self.annotations = torch.tensor(np.stack([annotation_vector(r) for r in self.rows]), device=self.device)
         self.symmetry = torch.tensor([0.0 if r["hole_shape"] == "circle" else SYMMETRY[r["peg_shape"]]
                                       for r in self.rows], dtype=torch.float32)
 
@@ -131,20 +150,23 @@ class ComplexPegHoleEnv(PegInsertionSideEnv):
                 row = self.rows[i]
                 base = Pose.create_from_pq(q=quats[i:i + 1]).to_transformation_matrix()[0, :3, :3].cpu().numpy()
                 rot = tilted(base, row)
-                positions[i, 2] = resting_height(rot, self.shapes[i].block_half_width)
+                height = resting_height(rot, self.shapes[i].block_half_width)
+                size = row["peg_half_size_mm"] / 1000
+                positions[i, 2] = height + goal_clearance_lift(rot, height, self.shapes[i], size)
                 quats[i] = torch.as_tensor(_quat_from_matrix(rot), dtype=torch.float32)
             self.box.set_pose(Pose.create_from_pq(positions, quats))
 
     def has_peg_inserted(self):
         head_in_hole = (self.box_hole_pose.inv() * self.peg_head_pose).p
-        points = head_in_hole.cpu().numpy()
-        inside = torch.tensor([path.contains_point(p[1:]) for path, p in zip(self.hole_paths, points)],
+        inner = (self.box_hole_pose.inv() * self.peg.pose * self.peg_head_inner_offsets).p.cpu().numpy()
+        inside = torch.tensor([path.contains_point(p[1:]) for path, p in zip(self.hole_paths, inner)],
                               device=head_in_hole.device)
         return (head_in_hole[:, 0] >= -INSERTED_DEPTH) & inside, head_in_hole
 
     def evaluate(self):
         info = super().evaluate()
         info["object_id"] = torch.tensor([int(r["object_id"]) for r in self.rows], device=self.device)
+        info["annotations"] = self.annotations
         return info
 
     def roll_error(self) -> torch.Tensor:

@@ -16,6 +16,9 @@ import sapien
 
 POS_SCALE, ROT_SCALE = 0.1, 0.1  # pd_ee_delta_pose: an action of 1 moves 0.1 m / turns 0.1 rad
 GAIN = 3.0  # > 1: the arm sags under the peg each step, a plain delta would leave that error
+KI = 0.3  # integral gain of the axis servo (per step), for the sag that the P part leaves
+INTEGRAL_LIMIT = 0.01  # m of summed lateral error: anti-windup
+PUSH_STEP = 0.003  # m advanced along the hole axis per control step once aligned
 
 
 def _matrix(pose) -> np.ndarray:
@@ -79,24 +82,39 @@ def insert(env, seed: int, max_steps: int = 200) -> bool:
         candidates = [goal @ _rotation_x(k * period) for k in range(-int(np.ceil(np.pi / period)),
                                                                       int(np.ceil(np.pi / period)) + 1)]
         goal = min(candidates, key=lambda g: np.linalg.norm(_rotvec((g @ grip)[:3, :3] @ tcp_now[:3, :3].T)))
-    # Line up 3 cm before the face until the head is on the hole axis (well within the clearance)
-    # and the peg turned to the hole, then push along the axis to 1 cm past the goal.
+    # Phase 1: bring the peg onto the hole axis 3 cm before the face, turned to the hole.
     tau = float(base.rows[0]["clearance_mm"]) / 1000
-    waypoints = [(goal @ _translation([-(depth + 0.03), 0, 0]), 0.03, min(0.0008, 0.5 * tau), 0.003),
-                 (goal @ _translation([0.01, 0, 0]), 0.005, 0.0, 0.0)]
-    for peg_target, max_step, lateral_tolerance, turn_tolerance in waypoints:
-        while steps < max_steps:
-            # Re-measure the grip every step, so that slip of the peg in the fingers is corrected.
-            tcp_now = _matrix(tcp_link.entity_pose)
-            grip = np.linalg.inv(_matrix(peg.pose)) @ tcp_now
-            action, _, turn = _action_towards(tcp_now, peg_target @ grip, max_step)
-            _, _, _, _, info = env.step(action)
-            steps += 1
-            if bool(info["success"][0]):
-                return True
-            lateral = float(np.linalg.norm((base.box_hole_pose.inv() * base.peg_head_pose).p[0, 1:]))
-            if lateral < lateral_tolerance and turn < turn_tolerance:
-                break
+    standoff = goal @ _translation([-(depth + 0.03), 0, 0])
+    while steps < max_steps:
+        tcp_now = _matrix(tcp_link.entity_pose)
+        grip = np.linalg.inv(_matrix(peg.pose)) @ tcp_now  # re-measured: corrects slip in the fingers
+        action, distance, turn = _action_towards(tcp_now, standoff @ grip, max_step=0.03)
+        env.step(action)
+        steps += 1
+        if distance < 0.002 and turn < 0.003:
+            break
+    # Phase 2: servo the head onto the axis (P plus integral, which removes the arm's sag under
+    # load) and advance along the axis only while the head is within half the clearance of it.
+    integral = np.zeros(2)
+    head_offset = _translation([half_length, 0, 0])
+    goal_head_x = half_length  # the goal puts the head at the hole centre, the face at -depth from it
+    while steps < max_steps:
+        tcp_now = _matrix(tcp_link.entity_pose)
+        peg_now = _matrix(peg.pose)
+        grip = np.linalg.inv(peg_now) @ tcp_now
+        head = (np.linalg.inv(goal) @ peg_now @ head_offset)[:3, 3]
+        lateral = head[1:]
+        integral = np.clip(integral + lateral, -INTEGRAL_LIMIT, INTEGRAL_LIMIT)
+        entered = head[0] > goal_head_x - depth + 0.005  # past the face: the hole guides the head
+        aligned = entered or np.linalg.norm(lateral) < 0.5 * tau
+        advance = min(PUSH_STEP, goal_head_x + 0.01 - head[0]) if aligned else 0.0
+        correction = np.array([advance, *(-KI * integral)])  # the P part is in _action_towards
+        peg_target = goal @ _translation([head[0] - goal_head_x, 0, 0]) @ _translation(correction)
+        action, _, _ = _action_towards(tcp_now, peg_target @ grip, max_step=0.01)
+        _, _, _, _, info = env.step(action)
+        steps += 1
+        if bool(info["success"][0]):
+            return True
     return False
 
 
