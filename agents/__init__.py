@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from agents.base import Agent
 
-AGENTS = ("sac", "ppo")
+AGENTS = ("sac", "ppo", "tdmpc2", "tdmpc")
 
 
 def make_agent(name: str, obs_space, action_space, params: dict, seed: int, device: str = "cpu") -> Agent:
@@ -12,4 +12,12 @@ def make_agent(name: str, obs_space, action_space, params: dict, seed: int, devi
         from agents.sb3 import SB3Agent
 
         return SB3Agent(name, obs_space, action_space, params, seed, device)
+    if name == "tdmpc2":
+        from agents.tdmpc2 import TDMPC2Agent
+
+        return TDMPC2Agent(obs_space, action_space, params, seed, device)
+    if name == "tdmpc":
+        from agents.tdmpc import TDMPCAgent
+
+        return TDMPCAgent(obs_space, action_space, params, seed, device)
     raise ValueError(f"unknown agent {name!r}; known: {', '.join(AGENTS)}")

@@ -7,6 +7,9 @@ import numpy as np
 
 
 class Agent(Protocol):
+    def reset(self, explore: bool) -> None:
+        """An episode starts (in the training env if ``explore``, else in the evaluation env)."""
+
     def act(self, obs: dict[str, np.ndarray], explore: bool) -> np.ndarray:
         """An action in [-1, 1]^m; ``explore`` False gives the evaluation (deterministic) action."""
 

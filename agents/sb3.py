@@ -54,6 +54,9 @@ class SB3Agent:
     def _tensor(self, obs: dict) -> torch.Tensor:
         return torch.as_tensor(flatten_obs(obs)[None], device=self.model.device)
 
+    def reset(self, explore: bool) -> None:
+        pass  # SAC and PPO keep no per-episode state
+
     def act(self, obs: dict, explore: bool) -> np.ndarray:
         if not explore:
             return self.model.predict(flatten_obs(obs), deterministic=True)[0]

@@ -11,6 +11,10 @@ defaults:
 seed: 0
 device: cpu                # torch device for the agent: cpu | cuda
 torch_threads: null        # null keeps torch's default; set 1 when many jobs share a machine
+checkpoint:                # world-model agents: networks, optimizers, replay buffer, RNG states
+  every: 0                 # env steps between checkpoints; 0: only at the end of training
+  path: ${hydra:runtime.output_dir}/checkpoint.pt
+  resume: null             # a checkpoint.pt to continue from (its step onwards, same method)
 
 hydra:
   job:

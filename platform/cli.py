@@ -132,6 +132,21 @@ def _job_override_lists(overrides: list[str]) -> list[list[str]]:
     return [job for batch in jobs for job in batch]
 
 
+CHECKPOINTING_METHODS = ("tdmpc2", "tdmpc")
+
+
+def _check_resume(cfg) -> None:
+    from agents.common.checkpoint import CheckpointError, check_readable
+
+    if cfg.method.name not in CHECKPOINTING_METHODS:
+        raise UsageError(f"checkpoint.resume works for {', '.join(CHECKPOINTING_METHODS)}, not "
+                         f"{cfg.method.name}; drop checkpoint.resume")
+    try:
+        check_readable(cfg.checkpoint.resume)
+    except CheckpointError as exc:
+        raise UsageError(str(exc)) from None
+
+
 def preflight(argv: list[str]) -> list[str]:
     """Returns the argv Hydra should see; raises UsageError on a bad command line."""
     from platform import tracking
@@ -154,6 +169,8 @@ def preflight(argv: list[str]) -> list[str]:
         cfg = compose(job)
         if not isinstance(cfg.seed, int) or cfg.seed < 0:
             raise UsageError(f"seed must be a non-negative integer, got {cfg.seed!r}")
+        if cfg.checkpoint.resume:
+            _check_resume(cfg)
         uri = tracking.resolve_uri(cfg.tracking.uri)
         if uri not in checked_uris:
             tracking.check_reachable(uri)

@@ -24,6 +24,7 @@ def evaluate(agent, env, n_episodes: int, first_seed: int) -> dict[str, float]:
     returns, lengths, success_once, success_at_end = [], [], [], []
     for i in range(n_episodes):
         obs, _ = env.reset(seed=first_seed + i)
+        agent.reset(explore=False)
         done, episode_return, length, ever = False, 0.0, 0, False
         while not done:
             obs, reward, terminated, truncated, info = env.step(agent.act(obs, explore=False))
@@ -51,6 +52,7 @@ def train(cfg: DictConfig, run) -> float:
     Returns the last evaluation's success rate (the objective for sweeps).
     """
     from agents import make_agent
+    from agents.common.checkpoint import load_checkpoint, save_checkpoint
     from platform.tasks import make_env
 
     seed_everything(cfg.seed)
@@ -58,14 +60,19 @@ def train(cfg: DictConfig, run) -> float:
     agent = make_agent(cfg.method.name, env.observation_space, env.action_space,
                        OmegaConf.to_container(cfg.method, resolve=True), seed=cfg.seed, device=cfg.device)
     budget, tag = cfg.budget, f"[{cfg.method.name} seed={cfg.seed}]"
+    first_step = 1
+    if cfg.checkpoint.resume:
+        first_step = load_checkpoint(agent, cfg.checkpoint.resume)["step"] + 1
+        log.info("%s resumed from %s at step %d", tag, cfg.checkpoint.resume, first_step - 1)
     try:
         obs, _ = env.reset(seed=cfg.seed)
+        agent.reset(explore=True)
         episode_return, episode_len, episode_success = 0.0, 0, False
         update_sums, update_count = {}, 0          # per episode, for the loss metrics
         update_seconds, timed_updates = 0.0, 0     # per evaluation interval, for perf/update_ms
         started = interval_start = time.perf_counter()
         interval_steps, eval_metrics = 0, {}
-        for step in range(1, budget.total_steps + 1):
+        for step in range(first_step, budget.total_steps + 1):
             # Collect one transition.
             action = agent.act(obs, explore=True)
             next_obs, reward, terminated, truncated, info = env.step(action)
@@ -93,6 +100,7 @@ def train(cfg: DictConfig, run) -> float:
                     episode |= {f"update/{k.split('/')[-1]}": v / update_count for k, v in update_sums.items()}
                 run.log_metrics(episode, step)
                 obs, _ = env.reset()
+                agent.reset(explore=True)
                 episode_return, episode_len, episode_success = 0.0, 0, False
                 update_sums, update_count = {}, 0
             else:
@@ -114,7 +122,12 @@ def train(cfg: DictConfig, run) -> float:
                          eval_metrics["eval/return"], _eta(elapsed / step * (budget.total_steps - step)))
                 interval_start, interval_steps = time.perf_counter(), 0
                 update_seconds, timed_updates = 0.0, 0
-        return float(eval_metrics["eval/success_once"])
+
+            if hasattr(agent, "state_dict") and (
+                    step == budget.total_steps or (cfg.checkpoint.every and step % cfg.checkpoint.every == 0)):
+                save_checkpoint(agent, cfg.checkpoint.path, {"step": step})
+                run.set_tag("checkpoint", cfg.checkpoint.path)
+        return float(eval_metrics.get("eval/success_once", float("nan")))
     finally:
         env.close()
         eval_env.close()

@@ -53,6 +53,22 @@ def check_reachable(uri: str) -> None:
                               f"sqlite:////abs/path.db, or leave it null for the embedded store")
 
 
+def _client(uri: str):
+    """An MlflowClient whose store exists. Creating a sqlite store (MLflow's schema migrations) is
+    serialised with a file lock, so jobs started at once on a fresh store do not race."""
+    import fcntl
+
+    from mlflow.tracking import MlflowClient
+
+    if not uri.startswith("sqlite:///"):
+        return MlflowClient(tracking_uri=uri)
+    with open(Path(uri[len("sqlite:///"):]).with_suffix(".lock"), "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes
+        client = MlflowClient(tracking_uri=uri)
+        client.search_experiments(max_results=1)  # creates and migrates the database if needed
+    return client
+
+
 def _artifact_location(uri: str) -> str | None:
     """Beside a sqlite file (MLflow's default would be ./mlruns in the job's directory); a server decides its own."""
     if uri.startswith("sqlite:///"):
@@ -83,23 +99,31 @@ def git_commit() -> str:
         return "unknown"
 
 
+def _experiment_id(client, name: str, uri: str) -> str:
+    """The experiment's id, created if missing; parallel jobs may race to create it."""
+    from mlflow.exceptions import MlflowException
+
+    found = client.get_experiment_by_name(name)
+    if found is not None:
+        return found.experiment_id
+    try:
+        return client.create_experiment(name, artifact_location=_artifact_location(uri))
+    except MlflowException:
+        found = client.get_experiment_by_name(name)  # another job created it first
+        if found is None:
+            raise
+        return found.experiment_id
+
+
 class Run:
     """One MLflow run: ``log_metrics`` buffers, ``flush`` sends, ``finish`` closes."""
 
     def __init__(self, uri: str | None, experiment: str, run_name: str, tags: dict, params: dict,
                  flush_every_s: float = 10.0):
-        from mlflow.tracking import MlflowClient
-
         self.uri = resolve_uri(uri)
         check_reachable(self.uri)
-        self.client = MlflowClient(tracking_uri=self.uri)
-        found = self.client.get_experiment_by_name(experiment)
-        if found is None:
-            location = _artifact_location(self.uri)
-            experiment_id = self.client.create_experiment(experiment, artifact_location=location)
-        else:
-            experiment_id = found.experiment_id
-        self.run_id = self.client.create_run(experiment_id, run_name=run_name,
+        self.client = _client(self.uri)
+        self.run_id = self.client.create_run(_experiment_id(self.client, experiment, self.uri), run_name=run_name,
                                              tags={k: str(v) for k, v in tags.items()}).info.run_id
         self._log_params(params)
         self.flush_every_s = flush_every_s
@@ -127,6 +151,9 @@ class Run:
             self.client.log_batch(self.run_id, metrics=chunk)
             del self._pending[:len(chunk)]
         self._last_flush = time.monotonic()
+
+    def set_tag(self, key: str, value) -> None:
+        self.client.set_tag(self.run_id, key, str(value))
 
     def log_text(self, text: str, artifact_file: str) -> None:
         self.client.log_text(self.run_id, text, artifact_file)

@@ -15,3 +15,9 @@ def run_platform(*args: str, timeout: float = 600) -> subprocess.CompletedProces
 
 def sqlite_uri(path: Path) -> str:
     return f"sqlite:///{path}"
+
+
+def start_platform(*args: str, log: Path) -> subprocess.Popen:
+    """A platform run in the background (for jobs that should share the machine's cores)."""
+    return subprocess.Popen([sys.executable, "-m", "platform.run", *args], cwd=ROOT, stdout=open(log, "w"),
+                            stderr=subprocess.STDOUT, text=True)

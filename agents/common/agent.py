@@ -1,0 +1,74 @@
+"""What every planning world-model agent (TD-MPC, TD-MPC2, and later CG-THWM) does around its
+model: random actions during the seed phase, replay, per-stream planner warm starts, checkpoints.
+
+A subclass sets ``cfg``, ``device``, ``shapes``, ``action_dim``, ``model``, ``planner``, ``buffer``,
+``optimizers`` (name -> optimizer), ``rng``, ``seed_steps`` and ``steps``, and implements ``plan``
+(obs tensor -> action) and ``learn`` (a replay batch -> metrics).
+"""
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from agents.common.nets import param_count
+from agents.common.obs import flatten_batch
+
+
+def stream(explore: bool) -> str:
+    return "train" if explore else "eval"
+
+
+class WorldModelAgent:
+    @property
+    def parameter_count(self) -> int:
+        return param_count(self.model)
+
+    def reset(self, explore: bool) -> None:
+        self.planner.reset(stream(explore))
+
+    def encode_obs(self, obs: dict) -> torch.Tensor:
+        """One observation dict (numpy) -> its latent, (1, latent)."""
+        tensors = {k: torch.as_tensor(np.asarray(obs[k], np.float32), device=self.device).unsqueeze(0)
+                   for k in self.shapes}
+        return self.model.encode(flatten_batch(tensors, self.shapes))
+
+    @torch.no_grad()
+    def act(self, obs: dict, explore: bool) -> np.ndarray:
+        if explore and self.steps < self.seed_steps:
+            return self.rng.uniform(-1, 1, self.action_dim).astype(np.float32)
+        return self.plan(self.encode_obs(obs), explore).cpu().numpy()
+
+    def observe(self, obs, action, reward, next_obs, terminated, truncated) -> None:
+        self.buffer.add(obs, action, reward, next_obs, terminated or truncated)
+        self.steps += 1
+        if terminated or truncated:
+            self.planner.reset("train")
+
+    def update(self) -> dict[str, float]:
+        """One update per env step once the seed phase is over."""
+        if self.steps < self.seed_steps:
+            return {}
+        return self.learn(self.buffer.sample(self.cfg["batch_size"], self.device))
+
+    def state_dict(self) -> dict:
+        return {"model": self.model.state_dict(), "steps": self.steps, "buffer": self.buffer.state_dict(),
+                "optimizers": {k: o.state_dict() for k, o in self.optimizers.items()},
+                "rng": self.rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
+                "planner": self.planner.previous_mean, "extra": self.extra_state()}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.model.load_state_dict(state["model"])
+        for name, optimizer in self.optimizers.items():
+            optimizer.load_state_dict(state["optimizers"][name])
+        self.steps = state["steps"]
+        self.buffer.load_state_dict(state["buffer"])
+        self.rng.bit_generator.state = state["rng"]
+        torch.set_rng_state(state["torch_rng"])
+        self.planner.previous_mean = dict(state["planner"])
+        self.load_extra_state(state["extra"])
+
+    def extra_state(self) -> dict:
+        return {}
+
+    def load_extra_state(self, state: dict) -> None:
+        pass

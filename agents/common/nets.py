@@ -1,0 +1,180 @@
+"""One builder for every network head: ``mlp()``. Ensembles are the same layers with a leading
+member dimension (batched matmuls, one call for all members, any subset of members on demand)."""
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+
+class _MishFunction(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, x):
+        e = torch.exp(x.clamp(max=20.0))
+        n = e * (e + 2)
+        t = n / (n + 2)  # tanh(softplus(x)), from one exp
+        ctx.save_for_backward(x, t, e)
+        return x * t
+
+    @staticmethod
+    def backward(ctx, grad):
+        x, t, e = ctx.saved_tensors
+        return grad * (t + x * (1 - t * t) * (e / (1 + e)))
+
+
+class Mish(nn.Module):
+    """x tanh(softplus(x)) from a single exp, in place when no gradient is needed: the same values
+    as F.mish (within 1e-6) about 4x faster on the CPU, where F.mish costs ~2/5 of a 512-wide layer."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if torch.is_grad_enabled() and x.requires_grad:
+            return _MishFunction.apply(x)
+        n = torch.exp(x.clamp(max=20.0))
+        n.mul_(n + 2)
+        return x * n.div_(n + 2)
+
+
+class SimNorm(nn.Module):
+    """Simplicial normalisation (TD-MPC2): a softmax over each group of `group` latent units."""
+
+    def __init__(self, group: int = 8):
+        super().__init__()
+        self.group = group
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        shape = x.shape
+        return F.softmax(x.reshape(*shape[:-1], -1, self.group), dim=-1).reshape(shape)
+
+
+def _params(layer: nn.Module, members: torch.Tensor | None, detach: bool):
+    weight, bias = layer.weight, layer.bias
+    if members is not None:
+        weight, bias = weight[members], bias[members]
+    return (weight.detach(), bias.detach()) if detach else (weight, bias)
+
+
+class Linear(nn.Module):
+    """y = x W^T + b for one network, or for `members` networks at once. An ensemble layer takes a
+    shared (N, in) input or a per-member (K, N, in) one and returns (K, N, out); ``members`` (indices)
+    picks a subset. Weights: truncated normal (std 0.02), biases zero."""
+
+    def __init__(self, in_dim: int, out_dim: int, members: int | None = None, init: str = "trunc_normal"):
+        super().__init__()
+        self.members = members
+        shape = (out_dim, in_dim) if members is None else (members, in_dim, out_dim)
+        weight = torch.empty(shape)
+        if init == "orthogonal":  # TD-MPC: unit-gain weights keep signals O(1) without LayerNorm
+            for matrix in weight.reshape(-1, *shape[-2:]):
+                nn.init.orthogonal_(matrix)
+        else:
+            nn.init.trunc_normal_(weight, std=0.02)
+        self.weight = nn.Parameter(weight)
+        self.bias = nn.Parameter(torch.zeros((out_dim,) if members is None else (members, 1, out_dim)))
+
+    def forward(self, x: torch.Tensor, members: torch.Tensor | None = None, detach: bool = False) -> torch.Tensor:
+        weight, bias = _params(self, members, detach)
+        if self.members is None:
+            return F.linear(x, weight, bias)
+        if x.dim() == 2:
+            x = x.unsqueeze(0).expand(weight.shape[0], -1, -1)
+        return torch.baddbmm(bias, x, weight)
+
+
+class LayerNorm(nn.Module):
+    """LayerNorm with a gain and bias per ensemble member."""
+
+    def __init__(self, dim: int, members: int | None = None):
+        super().__init__()
+        self.dim, self.members = dim, members
+        shape = (dim,) if members is None else (members, 1, dim)
+        self.weight, self.bias = nn.Parameter(torch.ones(shape)), nn.Parameter(torch.zeros(shape))
+
+    def forward(self, x: torch.Tensor, members: torch.Tensor | None = None, detach: bool = False) -> torch.Tensor:
+        weight, bias = _params(self, members, detach)
+        if self.members is None:
+            return F.layer_norm(x, (self.dim,), weight, bias)
+        return torch.addcmul(bias, F.layer_norm(x, (self.dim,)), weight)
+
+
+class Block(nn.Module):
+    """Linear -> [Dropout] -> LayerNorm -> activation: every hidden layer of TD-MPC2."""
+
+    def __init__(self, in_dim: int, out_dim: int, act: nn.Module, dropout: float = 0.0, members: int | None = None,
+                 norm: bool = True, init: str = "trunc_normal"):
+        super().__init__()
+        self.linear = Linear(in_dim, out_dim, members, init)
+        self.dropout = nn.Dropout(dropout) if dropout else None
+        self.norm = LayerNorm(out_dim, members) if norm else None
+        self.act = act
+
+    def forward(self, x: torch.Tensor, members: torch.Tensor | None = None, detach: bool = False) -> torch.Tensor:
+        x = self.linear(x, members, detach)
+        if self.dropout is not None:
+            x = self.dropout(x)
+        if self.norm is not None:
+            x = self.norm(x, members, detach)
+        return self.act(x)
+
+
+class MLP(nn.Module):
+    def __init__(self, layers: list[nn.Module], members: int | None):
+        super().__init__()
+        self.layers, self.members = nn.ModuleList(layers), members
+
+    def forward(self, x: torch.Tensor, members: torch.Tensor | None = None, detach: bool = False) -> torch.Tensor:
+        """(..., in) -> (..., out); an ensemble gives (K, ..., out), K = len(members) or all.
+        ``detach``: without gradients to the parameters (gradients still flow to ``x``)."""
+        lead = x.shape[:-1]
+        if self.members is not None:
+            x = x.reshape(-1, x.shape[-1])
+        for layer in self.layers:
+            x = layer(x, members, detach)
+        return x if self.members is None else x.reshape(x.shape[0], *lead, x.shape[-1])
+
+
+def mlp(in_dim: int, hidden: list[int], out_dim: int, out_act: nn.Module | None = None,
+        act: type | list[type] = Mish, dropout: float = 0.0, members: int | None = None,
+        norm: bool | list[bool] = True, zero_out: bool = False, init: str = "trunc_normal") -> MLP:
+    """Hidden Blocks (Linear, LayerNorm, `act`), `dropout` after the first layer only; the output
+    layer is a Block with `out_act` (e.g. SimNorm) if given, else a plain Linear (zeroed if `zero_out`:
+    a two-hot head then starts at a uniform distribution, i.e. predicts 0). ``members``: an ensemble.
+    ``act`` and ``norm`` may be lists, one entry per hidden layer (TD-MPC's Q: LayerNorm+Tanh, then ELU);
+    ``init``: "trunc_normal" (TD-MPC2) or "orthogonal" (TD-MPC)."""
+    dims = [in_dim, *hidden]
+    acts = act if isinstance(act, list) else [act] * len(hidden)
+    norms = norm if isinstance(norm, list) else [norm] * len(hidden)
+    layers: list[nn.Module] = [Block(a, b, acts[i](), dropout if i == 0 else 0.0, members, norms[i], init)
+                               for i, (a, b) in enumerate(zip(dims[:-1], dims[1:]))]
+    if out_act is not None:
+        layers.append(Block(dims[-1], out_dim, out_act, members=members, norm=norms[-1] if norms else True,
+                            init=init))
+    else:
+        last = Linear(dims[-1], out_dim, members, init)
+        if zero_out:
+            nn.init.zeros_(last.weight)
+        layers.append(last)
+    return MLP(layers, members)
+
+
+def soft_update(target: nn.Module, source: nn.Module, tau: float) -> None:
+    """target <- (1 - tau) target + tau source, in place (the EMA of target networks)."""
+    with torch.no_grad():
+        torch._foreach_lerp_(list(target.parameters()), list(source.parameters()), tau)
+
+
+def param_count(module: nn.Module) -> int:
+    return sum(p.numel() for p in module.parameters() if p.requires_grad)
+
+
+def squashed_gaussian(mean: torch.Tensor, log_std: torch.Tensor, noise: torch.Tensor | None = None):
+    """tanh(mean + std * noise), its log-probability (summed over action dims) and entropy proxy -log p."""
+    std = log_std.exp()
+    if noise is None:
+        noise = torch.randn_like(mean)
+    pre = mean + std * noise
+    log_prob = (-0.5 * noise.pow(2) - log_std - 0.5 * math.log(2 * math.pi)).sum(-1, keepdim=True)
+    action = torch.tanh(pre)
+    log_prob = log_prob - torch.log(F.relu(1 - action.pow(2)) + 1e-6).sum(-1, keepdim=True)
+    return action, log_prob

@@ -1,0 +1,89 @@
+"""MPPI in a learned latent space (TD-MPC, TD-MPC2): one planner for every world-model agent.
+
+The model supplies ``next(z, a)``, ``reward(z, a)`` (a scalar), ``pi(z)`` (an action sample) and
+``Q(z, a, reduce)``; the planner searches H-step action sequences that maximise
+sum_t discount^t r_t + discount^H Q(z_H, pi(z_H)).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+
+@dataclass
+class MPPIConfig:
+    horizon: int = 3
+    iterations: int = 6
+    num_samples: int = 512       # action sequences per iteration, policy-prior ones included
+    num_pi_trajs: int = 24       # of which rolled out by the policy prior
+    num_elites: int = 64
+    temperature: float = 0.5     # score = exp(temperature * (value - max value))
+    min_std: float = 0.05
+    max_std: float = 2.0
+    momentum: float = 0.0        # TD-MPC: mean <- momentum * previous mean + (1 - momentum) * new
+    value_reduce: str = "avg"    # how Q combines two random ensemble members: avg (TD-MPC2) | min (TD-MPC)
+
+
+class MPPI:
+    def __init__(self, cfg: MPPIConfig, action_dim: int, discount: float, generator: torch.Generator | None = None):
+        self.cfg, self.action_dim, self.discount = cfg, action_dim, discount
+        self.generator = generator
+        self.previous_mean: dict[str, torch.Tensor | None] = {}  # per stream (training, evaluation)
+
+    def reset(self, stream: str) -> None:
+        """A new episode in `stream`: no warm start from the last one."""
+        self.previous_mean[stream] = None
+
+    def _randn(self, *shape, device) -> torch.Tensor:
+        return torch.randn(*shape, device=device, generator=self.generator)
+
+    def estimate_value(self, model, z: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """(N, L) latents, (H, N, A) action sequences -> (N, 1) discounted returns."""
+        value, weight = 0.0, 1.0
+        for t in range(actions.shape[0]):
+            value = value + weight * model.reward(z, actions[t])
+            z = model.next(z, actions[t])
+            weight *= self.discount
+        return value + weight * model.Q(z, model.pi(z)[0], self.cfg.value_reduce)
+
+    @torch.no_grad()
+    def plan(self, model, z: torch.Tensor, stream: str, explore: bool, horizon: int | None = None,
+             min_std: float | None = None) -> torch.Tensor:
+        """The first action of the best sequence from latent `z` (1, L); ``explore`` adds the
+        elites' spread as noise. ``horizon`` and ``min_std`` override the config (TD-MPC's schedules)."""
+        cfg, device = self.cfg, z.device
+        horizon, min_std = horizon or cfg.horizon, cfg.min_std if min_std is None else min_std
+        n_pi, n = cfg.num_pi_trajs, cfg.num_samples
+        actions = torch.empty(horizon, n, self.action_dim, device=device)
+        if n_pi:  # the policy prior's own trajectories, fixed over the iterations
+            pz = z.expand(n_pi, -1)
+            for t in range(horizon):
+                actions[t, :n_pi] = model.pi(pz)[0]
+                if t < horizon - 1:
+                    pz = model.next(pz, actions[t, :n_pi])
+        mean = torch.zeros(horizon, self.action_dim, device=device)
+        std = torch.full((horizon, self.action_dim), cfg.max_std, device=device)
+        previous = self.previous_mean.get(stream)
+        if previous is not None:  # warm start: last step's plan, shifted by one step
+            keep = min(horizon, previous.shape[0]) - 1
+            mean[:keep] = previous[1:keep + 1]
+        z = z.expand(n, -1)
+        for _ in range(cfg.iterations):
+            noise = self._randn(horizon, n - n_pi, self.action_dim, device=device)
+            actions[:, n_pi:] = (mean.unsqueeze(1) + std.unsqueeze(1) * noise).clamp(-1, 1)
+            value = self.estimate_value(model, z, actions).nan_to_num(0).squeeze(1)
+            elite_value, elites = torch.topk(value, cfg.num_elites)
+            elite_actions = actions[:, elites]
+            score = torch.exp(cfg.temperature * (elite_value - elite_value.max()))
+            score = score / score.sum()
+            new_mean = torch.einsum("e,hea->ha", score, elite_actions)
+            new_std = torch.einsum("e,hea->ha", score, (elite_actions - new_mean.unsqueeze(1)) ** 2).sqrt()
+            mean = cfg.momentum * mean + (1 - cfg.momentum) * new_mean
+            std = new_std.clamp(min_std, cfg.max_std)
+        self.previous_mean[stream] = mean
+        pick = torch.multinomial(score, 1, generator=self.generator)
+        action = elite_actions[0, pick[0]]
+        if explore:
+            action = (action + std[0] * self._randn(self.action_dim, device=device)).clamp(-1, 1)
+        return action

@@ -1,0 +1,192 @@
+"""TD-MPC2 (Hansen, Su and Wang, ICLR 2024), written from the paper on the shared parts.
+
+A decoder-free world model in a SimNorm latent space, trained with joint-embedding consistency,
+two-hot reward and value prediction and TD targets from EMA target Qs; actions come from MPPI
+guided by a policy prior. Every hyperparameter is in ``conf/method/tdmpc2.yaml``.
+"""
+from __future__ import annotations
+
+import copy
+import math
+
+import numpy as np
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+
+from agents.common.agent import WorldModelAgent, stream
+from agents.common.buffer import ReplayBuffer
+from agents.common.math import TwoHot
+from agents.common.nets import SimNorm, mlp, soft_update, squashed_gaussian
+from agents.common.obs import flatten_batch, obs_shapes
+from agents.common.planner import MPPI, MPPIConfig
+
+# Official model sizes (millions of parameters): encoder width, hidden width, latent, encoder depth, Qs.
+MODEL_SIZES = {
+    1: dict(enc_dim=256, mlp_dim=384, latent_dim=128, num_enc_layers=2, num_q=2),
+    5: dict(enc_dim=256, mlp_dim=512, latent_dim=512, num_enc_layers=2, num_q=5),
+    19: dict(enc_dim=1024, mlp_dim=1024, latent_dim=768, num_enc_layers=3, num_q=5),
+    48: dict(enc_dim=1792, mlp_dim=1792, latent_dim=768, num_enc_layers=4, num_q=5),
+    317: dict(enc_dim=4096, mlp_dim=4096, latent_dim=1376, num_enc_layers=5, num_q=8),
+}
+
+
+def heuristic_discount(episode_length: int, low: float = 0.95, high: float = 0.995) -> float:
+    """TD-MPC2's discount from the episode length: (L/5 - 1) / (L/5), clipped to [low, high]."""
+    frac = episode_length / 5
+    return float(np.clip((frac - 1) / frac, low, high))
+
+
+class RunningScale:
+    """An EMA of the 5th-95th percentile range of Q, which divides Q in the policy objective."""
+
+    def __init__(self, tau: float):
+        self.tau, self.value = tau, torch.ones(())
+
+    def update(self, x: torch.Tensor) -> None:
+        q = torch.quantile(x.detach().float().flatten(), torch.tensor([0.05, 0.95], device=x.device))
+        self.value = torch.lerp(self.value.to(x.device), q[1] - q[0], self.tau)
+
+    def __call__(self, x: torch.Tensor) -> torch.Tensor:
+        return x / self.value.clamp(min=1e-6)
+
+
+class WorldModel(nn.Module):
+    """Encoder, latent dynamics, reward, policy prior and a Q ensemble: five small methods."""
+
+    def __init__(self, obs_dim: int, action_dim: int, cfg: dict, encoder: nn.Module | None = None):
+        super().__init__()
+        latent, hidden, act = cfg["latent_dim"], [cfg["mlp_dim"]] * 2, action_dim
+        self.action_dim, self.num_q = action_dim, cfg["num_q"]
+        self.log_std_min, self.log_std_max = cfg["log_std_min"], cfg["log_std_max"]
+        self.two_hot = TwoHot(cfg["num_bins"], cfg["vmin"], cfg["vmax"])
+        self._encoder = encoder or mlp(obs_dim, [cfg["enc_dim"]] * (cfg["num_enc_layers"] - 1), latent,
+                                       out_act=SimNorm(cfg["simnorm_dim"]))
+        self._dynamics = mlp(latent + act, hidden, latent, out_act=SimNorm(cfg["simnorm_dim"]))
+        self._reward = mlp(latent + act, hidden, cfg["num_bins"], zero_out=True)
+        self._pi = mlp(latent, hidden, 2 * act)
+        self._Qs = mlp(latent + act, hidden, cfg["num_bins"], dropout=cfg["dropout"], members=self.num_q,
+                       zero_out=True)
+        self._target_Qs = copy.deepcopy(self._Qs).requires_grad_(False)
+
+    def encode(self, obs: torch.Tensor) -> torch.Tensor:
+        return self._encoder(obs)
+
+    def next(self, z: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
+        return self._dynamics(torch.cat([z, a], dim=-1))
+
+    def reward(self, z: torch.Tensor, a: torch.Tensor, logits: bool = False) -> torch.Tensor:
+        out = self._reward(torch.cat([z, a], dim=-1))
+        return out if logits else self.two_hot.decode(out)
+
+    def pi(self, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """A squashed-Gaussian action sample and its log-probability."""
+        mean, log_std = self._pi(z).chunk(2, dim=-1)
+        log_std = self.log_std_min + 0.5 * (self.log_std_max - self.log_std_min) * (torch.tanh(log_std) + 1)
+        return squashed_gaussian(mean, log_std)
+
+    def Q(self, z: torch.Tensor, a: torch.Tensor, reduce: str, target: bool = False,
+          detach: bool = False) -> torch.Tensor:
+        """``reduce``: "all" -> (K, ..., bins) logits of every member; "avg" | "min" -> (..., 1), the
+        mean or minimum of two randomly chosen members (only those two are computed)."""
+        x = torch.cat([z, a], dim=-1)
+        net = self._target_Qs if target else self._Qs
+        if reduce == "all":
+            return net(x)
+        members = torch.randperm(self.num_q, device=x.device)[:2]
+        q = self.two_hot.decode(net(x, members, detach=detach))
+        return q.mean(0) if reduce == "avg" else q.min(0).values
+
+    def update_targets(self, tau: float) -> None:
+        soft_update(self._target_Qs, self._Qs, tau)
+
+
+class TDMPC2Agent(WorldModelAgent):
+    def __init__(self, obs_space, action_space, params: dict, seed: int, device: str = "cpu",
+                 encoder: nn.Module | None = None):
+        cfg = dict(params)
+        cfg.update({k: v for k, v in MODEL_SIZES[cfg["model_size"]].items() if cfg.get(k) is None})
+        self.cfg, self.device = cfg, torch.device(device)
+        self.shapes = obs_shapes(obs_space)
+        obs_dim = sum(int(np.prod(s)) for s in self.shapes.values())
+        self.action_dim = int(action_space.shape[0])
+        self.horizon = cfg["horizon"]
+        self.discount = heuristic_discount(cfg["episode_length"], cfg["discount_min"], cfg["discount_max"]) \
+            if cfg["discount"] is None else cfg["discount"]
+        self.seed_steps = max(1000, 5 * cfg["episode_length"]) if cfg["seed_steps"] is None else cfg["seed_steps"]
+        torch.manual_seed(seed)
+        self.model = WorldModel(obs_dim, self.action_dim, cfg, encoder).to(self.device).eval()  # train() only in learn
+        self.model_params = [*self.model._dynamics.parameters(), *self.model._reward.parameters(),
+                             *self.model._Qs.parameters()]
+        self.optim = torch.optim.Adam([
+            {"params": list(self.model._encoder.parameters()), "lr": cfg["lr"] * cfg["enc_lr_scale"]},
+            {"params": self.model_params}], lr=cfg["lr"])
+        self.model_params += list(self.model._encoder.parameters())  # all but the policy: clipped together
+        self.pi_optim = torch.optim.Adam(self.model._pi.parameters(), lr=cfg["lr"], eps=1e-5)
+        self.optimizers = {"model": self.optim, "pi": self.pi_optim}
+        self.scale = RunningScale(cfg["tau"])
+        self.planner = MPPI(MPPIConfig(**{k: cfg[k] for k in (
+            "horizon", "iterations", "num_samples", "num_pi_trajs", "num_elites", "temperature",
+            "min_std", "max_std")}), self.action_dim, self.discount)
+        self.buffer = ReplayBuffer(cfg["buffer_size"], self.shapes, self.action_dim, self.horizon, seed=seed)
+        self.rng = np.random.default_rng(seed)
+        self.rho = cfg["rho"] ** torch.arange(self.horizon + 1, dtype=torch.float32, device=self.device)
+        self.steps = 0
+
+    def plan(self, z: torch.Tensor, explore: bool) -> torch.Tensor:
+        return self.planner.plan(self.model, z, stream(explore), explore)
+
+    def learn(self, batch: dict) -> dict[str, float]:
+        """One gradient step of the model and one of the policy on a batch of sub-trajectories."""
+        cfg, model, H = self.cfg, self.model, self.horizon
+        obs = flatten_batch(batch["obs"], self.shapes)              # (H+1, B, obs)
+        action, reward = batch["action"], batch["reward"]          # (H, B, A), (H, B, 1)
+        with torch.no_grad():
+            next_z = model.encode(obs[1:])
+            td_target = reward + self.discount * model.Q(next_z, model.pi(next_z)[0], "min", target=True)
+
+        model.train()
+        z = model.encode(obs[0])
+        zs, consistency = [z], 0.0
+        for t in range(H):
+            z = model.next(z, action[t])
+            consistency = consistency + self.rho[t] * F.mse_loss(z, next_z[t])
+            zs.append(z)
+        zs = torch.stack(zs)                                         # (H+1, B, L)
+        qs = model.Q(zs[:-1], action, "all")                         # (K, H, B, bins)
+        reward_logits = model.reward(zs[:-1], action, logits=True)   # (H, B, bins)
+        rho = self.rho[:H].view(H, 1, 1)
+        reward_loss = (model.two_hot.cross_entropy(reward_logits, reward) * rho).mean()
+        value_loss = (model.two_hot.cross_entropy(qs, td_target.unsqueeze(0).expand_as(qs[..., :1]))
+                      * rho).mean()
+        loss = (cfg["consistency_coef"] * consistency / H + cfg["reward_coef"] * reward_loss
+                + cfg["value_coef"] * value_loss)
+        self.optim.zero_grad(set_to_none=True)
+        loss.backward()
+        grad_norm = torch.nn.utils.clip_grad_norm_(self.model_params, cfg["grad_clip_norm"])
+        self.optim.step()
+
+        pi_loss = self._update_pi(zs.detach())
+        model.update_targets(cfg["tau"])
+        model.eval()
+        return {"consistency_loss": float(consistency.detach()) / H, "reward_loss": float(reward_loss.detach()),
+                "value_loss": float(value_loss.detach()), "pi_loss": pi_loss, "grad_norm": float(grad_norm),
+                "q_scale": float(self.scale.value)}
+
+    def _update_pi(self, zs: torch.Tensor) -> float:
+        """Maximise scaled Q plus a little entropy along the imagined latents, rho-weighted."""
+        action, log_prob = self.model.pi(zs)
+        q = self.model.Q(zs, action, "avg", detach=True)
+        self.scale.update(q[0])
+        loss = ((self.cfg["entropy_coef"] * log_prob - self.scale(q)).mean(dim=(1, 2)) * self.rho).mean()
+        self.pi_optim.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(self.model._pi.parameters(), self.cfg["grad_clip_norm"])
+        self.pi_optim.step()
+        return float(loss.detach())
+
+    def extra_state(self) -> dict:
+        return {"scale": self.scale.value}
+
+    def load_extra_state(self, state: dict) -> None:
+        self.scale.value = state["scale"]

@@ -1,0 +1,13 @@
+# PointMass-v0 learning checks (tests/test_learning.py): a few thousand steps, small models and
+# a smaller search than the paper's (the point mass needs little), so that CI runs it in minutes.
+name: toy
+total_steps: 2500
+eval_every: 1250
+eval_episodes: 10
+method_overrides:
+  tdmpc2: {model_size: 1, enc_dim: 64, mlp_dim: 128, latent_dim: 64, num_q: 2, seed_steps: 500,
+           iterations: 4, num_samples: 128, num_elites: 16, num_pi_trajs: 6, batch_size: 64}
+  tdmpc: {latent_dim: 32, mlp_dim: 128, enc_dim: 64, seed_steps: 500, horizon_schedule_steps: 1000,
+          std_schedule: [0.5, 0.05, 2000], iterations: 4, num_samples: 128, num_elites: 16, batch_size: 64}
+  sac: {learning_starts: 500}
+  ppo: {n_steps: 500, batch_size: 100}

@@ -1,0 +1,176 @@
+"""The shared world-model parts (agents/common) and the TD-MPC2 / TD-MPC agents built on them."""
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from omegaconf import OmegaConf
+
+from agents.common.buffer import ReplayBuffer
+from agents.common.math import TwoHot, symexp, symlog
+from agents.common.nets import SimNorm, mlp, param_count, soft_update
+from agents.common.planner import MPPI, MPPIConfig
+
+OBS = gym.spaces.Dict({"state": gym.spaces.Box(-np.inf, np.inf, (43,), np.float32)})
+ACTIONS = gym.spaces.Box(-1.0, 1.0, (7,), np.float32)
+
+
+def method_params(name: str, **overrides) -> dict:
+    params = OmegaConf.to_container(OmegaConf.load(f"conf/method/{name}.yaml"))
+    params.update(episode_length=100) if name == "tdmpc2" else None
+    params.update(overrides)
+    return params
+
+
+def test_symlog_inverts_symexp_and_keeps_sign():
+    x = torch.tensor([-1e4, -3.0, -1e-3, 0.0, 1e-3, 3.0, 1e4])
+    torch.testing.assert_close(symexp(symlog(x)), x, rtol=1e-5, atol=1e-6)
+    assert torch.equal(torch.sign(symlog(x)), torch.sign(x))
+    assert torch.all(symlog(x[1:]) > symlog(x[:-1]))
+
+
+def test_two_hot_round_trip_and_support():
+    two_hot = TwoHot(101, -10, 10)
+    x = torch.cat([torch.linspace(-500, 500, 2001), torch.tensor([0.0, 1e-4, -7.3])]).unsqueeze(-1)
+    target = two_hot.encode(x)
+    assert target.shape == (len(x), 101)
+    torch.testing.assert_close(target.sum(-1), torch.ones(len(x)))
+    assert ((target > 0).sum(-1) <= 2).all()                     # at most two neighbouring bins
+    logits = torch.log(target.clamp_min(1e-30))
+    torch.testing.assert_close(two_hot.decode(logits), x, rtol=1e-4, atol=1e-4)
+    # beyond the support (|symlog x| > 10) values saturate at the end bins
+    assert torch.allclose(two_hot.decode(torch.log(two_hot.encode(torch.tensor([[1e6]])).clamp_min(1e-30))),
+                          symexp(torch.tensor([[10.0]])))
+    # the cross-entropy is lowest at the right answer
+    losses = [float(two_hot.cross_entropy(logits[1500:1501], torch.tensor([[v]]))) for v in (0.0, 250.0, 400.0)]
+    assert losses[1] < min(losses[0], losses[2])
+
+
+def test_simnorm_sums_to_one_per_group():
+    z = SimNorm(8)(torch.randn(4, 3, 512) * 5)
+    groups = z.reshape(4, 3, 64, 8)
+    torch.testing.assert_close(groups.sum(-1), torch.ones(4, 3, 64))
+    assert (z >= 0).all()
+
+
+def test_parameter_counts_match_the_official_sizes():
+    from agents.tdmpc2 import MODEL_SIZES, WorldModel
+
+    params = method_params("tdmpc2")
+    counts = {}
+    for size in (1, 5, 19, 48):
+        with torch.device("meta"):  # shapes only: no memory for the large sizes
+            counts[size] = param_count(WorldModel(43, 7, params | MODEL_SIZES[size]))
+    assert abs(counts[5] - 5.0e6) < 0.05e6, counts            # 4.97M, as the official size 5
+    assert 1.0e6 < counts[1] < 1.3e6 and 17e6 < counts[19] < 20e6 and 45e6 < counts[48] < 50e6, counts
+
+
+def test_ensemble_members_are_independent_networks():
+    ensemble = mlp(10, [32, 32], 3, members=4)
+    x = torch.randn(6, 10)
+    out = ensemble(x)
+    assert out.shape == (4, 6, 3)
+    for k in range(4):  # member k alone gives member k's output
+        torch.testing.assert_close(ensemble(x, torch.tensor([k]))[0], out[k])
+    assert not torch.allclose(out[0], out[1])
+
+
+def test_target_ema_moves_by_tau():
+    online, target = mlp(4, [8], 2), mlp(4, [8], 2)
+    before = [p.clone() for p in target.parameters()]
+    soft_update(target, online, 0.01)
+    for b, t, o in zip(before, target.parameters(), online.parameters()):
+        torch.testing.assert_close(t, 0.99 * b + 0.01 * o)
+
+
+class QuadraticToy:
+    """A toy world: the latent never moves, reward -|a - a*|^2, no value. The best plan repeats a*."""
+
+    best = torch.tensor([0.6, -0.3])
+
+    def next(self, z, a):
+        return z
+
+    def reward(self, z, a):
+        return -((a - self.best) ** 2).sum(-1, keepdim=True)
+
+    def pi(self, z):
+        return torch.zeros(z.shape[0], 2), None
+
+    def Q(self, z, a, reduce):
+        return torch.zeros(z.shape[0], 1)
+
+
+def test_mppi_finds_the_optimum_of_a_known_quadratic():
+    torch.manual_seed(0)
+    for config in (MPPIConfig(), MPPIConfig(momentum=0.1, horizon=5)):  # TD-MPC2's, TD-MPC's
+        planner = MPPI(config, action_dim=2, discount=0.99)
+        planner.reset("eval")
+        action = planner.plan(QuadraticToy(), torch.zeros(1, 4), "eval", explore=False)
+        plan = planner.previous_mean["eval"]                           # (H, 2): every step near a*
+        assert torch.allclose(plan, QuadraticToy.best.expand_as(plan), atol=0.05), plan
+        assert torch.allclose(action, QuadraticToy.best, atol=0.15), action  # one elite's first action
+        # warm start: the next plan starts from the shifted mean and stays at the optimum
+        planner.plan(QuadraticToy(), torch.zeros(1, 4), "eval", explore=False)
+        plan = planner.previous_mean["eval"]
+        assert torch.allclose(plan, QuadraticToy.best.expand_as(plan), atol=0.05), plan
+
+
+def _fill(buffer_or_agent, steps: int, episode: int, seed: int = 0):
+    rng = np.random.default_rng(seed)
+    obs = {"state": rng.standard_normal(43).astype(np.float32)}
+    for i in range(steps):
+        next_obs = {"state": rng.standard_normal(43).astype(np.float32)}
+        args = (obs, rng.uniform(-1, 1, 7).astype(np.float32), float(rng.standard_normal()), next_obs)
+        done = (i + 1) % episode == 0
+        if isinstance(buffer_or_agent, ReplayBuffer):
+            buffer_or_agent.add(*args, done)
+        else:
+            buffer_or_agent.observe(*args, False, done)
+        obs = {"state": rng.standard_normal(43).astype(np.float32)} if done else next_obs
+
+
+def test_replay_samples_whole_sub_trajectories_of_one_episode():
+    buffer = ReplayBuffer(50, {"state": (2,)}, 1, horizon=3, seed=0)
+    for episode in range(9):  # wraps the 50 slots; episodes of 7 transitions, 8 observations
+        for t in range(7):
+            obs, next_obs = {"state": np.array([episode, t])}, {"state": np.array([episode, t + 1])}
+            buffer.add(obs, np.array([t]), float(10 * episode + t), next_obs, done=t == 6)
+    batch = buffer.sample(512)
+    states = batch["obs"]["state"].numpy()                                   # (4, 512, 2)
+    assert (states[..., 0] == states[:1, :, 0]).all()                        # one episode each
+    assert (np.diff(states[..., 1], axis=0) == 1).all()                      # consecutive steps
+    np.testing.assert_array_equal(batch["action"][..., 0].numpy(), states[:-1, :, 1])
+    np.testing.assert_array_equal(batch["reward"][..., 0].numpy(), 10 * states[:-1, :, 0] + states[:-1, :, 1])
+    assert states[..., 0].min() >= 3                                         # the oldest were overwritten
+
+
+@pytest.mark.parametrize("name", ["tdmpc2", "tdmpc"])
+def test_checkpoint_round_trip_gives_identical_actions_and_updates(name, tmp_path):
+    from agents import make_agent
+    from agents.common.checkpoint import load_checkpoint, save_checkpoint
+
+    small = dict(model_size=1, num_samples=64, num_elites=8, batch_size=16, seed_steps=50) if name == "tdmpc2" \
+        else dict(num_samples=64, num_elites=8, batch_size=16, seed_steps=50)
+    agent = make_agent(name, OBS, ACTIONS, method_params(name, **small), seed=0)
+    _fill(agent, 120, episode=40)
+    agent.update()
+    obs = {"state": np.linspace(-1, 1, 43, dtype=np.float32)}
+    save_checkpoint(agent, tmp_path / "agent.pt")
+    expected_action, expected_update = agent.act(obs, explore=True), agent.update()
+
+    restored = make_agent(name, OBS, ACTIONS, method_params(name, **small), seed=123)
+    load_checkpoint(restored, tmp_path / "agent.pt")
+    np.testing.assert_array_equal(restored.act(obs, explore=True), expected_action)
+    assert restored.update() == expected_update
+
+
+def test_a_corrupt_checkpoint_is_refused_with_a_one_line_error(tmp_path):
+    from agents import make_agent
+    from agents.common.checkpoint import CheckpointError, load_checkpoint
+
+    path = tmp_path / "broken.pt"
+    path.write_bytes(b"not a checkpoint")
+    agent = make_agent("tdmpc2", OBS, ACTIONS, method_params("tdmpc2", model_size=1), seed=0)
+    with pytest.raises(CheckpointError, match="broken.pt.*not a readable checkpoint") as error:
+        load_checkpoint(agent, path)
+    assert "\n" not in str(error.value)
