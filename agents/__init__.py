@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from agents.base import Agent
 
-AGENTS = ("sac", "ppo", "tdmpc2", "tdmpc")
+AGENTS = ("cgthwm", "sac", "ppo", "tdmpc2", "tdmpc")
 
 
 def make_agent(name: str, obs_space, action_space, params: dict, seed: int, device: str = "cpu") -> Agent:
@@ -12,6 +12,10 @@ def make_agent(name: str, obs_space, action_space, params: dict, seed: int, devi
         from agents.sb3 import SB3Agent
 
         return SB3Agent(name, obs_space, action_space, params, seed, device)
+    if name == "cgthwm":
+        from agents.cgthwm import CGTHWMAgent
+
+        return CGTHWMAgent(obs_space, action_space, params, seed, device)
     if name == "tdmpc2":
         from agents.tdmpc2 import TDMPC2Agent
 

@@ -1,6 +1,6 @@
 # One job = one tracked run. Every value a run depends on is in this tree.
 defaults:
-  - method: sac            # becomes cgthwm once the CG-THWM agent lands
+  - method: cgthwm         # the paper's method; baselines: sac, ppo, tdmpc2, tdmpc
   - env: peg_insertion_side
   - ablation: none
   - budget: smoke

@@ -1,6 +1,7 @@
 """Command-line handling that runs before Hydra: integer ranges and a preflight check.
 
-Hydra has no ``seed=0-4`` syntax, so ranges are rewritten to explicit lists first.
+Hydra has no ``seed=0-4`` syntax, so ranges (and aliases such as ``ablation=window``) are
+rewritten to explicit lists first.
 The preflight then composes every job of the sweep and checks it (known method, env,
 ..., integer seed, reachable tracking store), so a bad input fails with one line
 before any job starts or any run is created.
@@ -49,6 +50,24 @@ def _is_int(text: str) -> bool:
         return True
     except ValueError:
         return False
+
+
+# Group options that stand for several: `ablation=window` is the paper's window sweep.
+ALIASES = {("ablation", "window"): ["window_1", "window_2", "window_4", "window_6", "window_10"]}
+
+
+def expand_aliases(overrides: list[str]) -> tuple[list[str], bool]:
+    """Rewrites alias options (also inside comma lists); returns whether any was expanded."""
+    expanded_any, result = False, []
+    for item in overrides:
+        key, sep, value = item.partition("=")
+        elements = []
+        for element in value.split(",") if sep else []:
+            alias = ALIASES.get((key.lstrip("+~"), element.strip()))
+            elements += alias or [element]
+            expanded_any = expanded_any or alias is not None
+        result.append(f"{key}={','.join(elements)}" if sep else item)
+    return result, expanded_any
 
 
 def expand_ranges(overrides: list[str], int_keys: set[str]) -> tuple[list[str], bool]:
@@ -152,11 +171,12 @@ def preflight(argv: list[str]) -> list[str]:
     from platform import tracking
 
     flags, overrides = split_argv(argv)
+    overrides, aliased = expand_aliases(overrides)
     group_selection = [o for o in overrides if o.partition("=")[0].lstrip("+~") in PROJECT_GROUPS
                        and "," not in o]
     _check_group_choices(group_selection)
     overrides, expanded = expand_ranges(overrides, _int_keys(compose(group_selection)))
-    if expanded and not ({"-m", "--multirun"} & set(flags)):
+    if (expanded or aliased) and not ({"-m", "--multirun"} & set(flags)):
         flags = ["--multirun"] + flags
 
     try:

@@ -9,6 +9,7 @@ import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
 log = logging.getLogger(__name__)
+TRACED_EPISODES = 2  # evaluation episodes whose haptic attention is drawn at the end of training
 
 
 def seed_everything(seed: int) -> None:
@@ -19,14 +20,21 @@ def seed_everything(seed: int) -> None:
     torch.manual_seed(seed)
 
 
-def evaluate(agent, env, n_episodes: int, first_seed: int) -> dict[str, float]:
-    """Deterministic episodes from fixed reset seeds, identical in every evaluation of every run."""
+def evaluate(agent, env, n_episodes: int, first_seed: int, trace: list | None = None) -> dict[str, float]:
+    """Deterministic episodes from fixed reset seeds, identical in every evaluation of every run.
+
+    ``trace``: for agents with haptic attention, gets (episode, attention over the window, |force|
+    of each frame) per step of the first TRACED_EPISODES episodes."""
     returns, lengths, success_once, success_at_end = [], [], [], []
     for i in range(n_episodes):
         obs, _ = env.reset(seed=first_seed + i)
         agent.reset(explore=False)
         done, episode_return, length, ever = False, 0.0, 0, False
         while not done:
+            if trace is not None and i < TRACED_EPISODES and "haptics" in obs:
+                attention = agent.attention(obs)
+                if attention is not None:
+                    trace.append((i, attention, np.linalg.norm(obs["haptics"][:, :3], axis=1)))
             obs, reward, terminated, truncated, info = env.step(agent.act(obs, explore=False))
             episode_return += float(reward)
             length += 1
@@ -60,6 +68,8 @@ def train(cfg: DictConfig, run) -> float:
     agent = make_agent(cfg.method.name, env.observation_space, env.action_space,
                        OmegaConf.to_container(cfg.method, resolve=True), seed=cfg.seed, device=cfg.device)
     budget, tag = cfg.budget, f"[{cfg.method.name} seed={cfg.seed}]"
+    if hasattr(agent, "parameter_count"):
+        run.set_tag("parameters", agent.parameter_count)
     first_step = 1
     if cfg.checkpoint.resume:
         first_step = load_checkpoint(agent, cfg.checkpoint.resume)["step"] + 1
@@ -109,7 +119,12 @@ def train(cfg: DictConfig, run) -> float:
             # Evaluate on schedule and at the end.
             if step % budget.eval_every == 0 or step == budget.total_steps:
                 train_seconds = time.perf_counter() - interval_start
-                eval_metrics = evaluate(agent, eval_env, budget.eval_episodes, cfg.env.eval_seed)
+                trace = [] if step == budget.total_steps and hasattr(agent, "attention") else None
+                eval_metrics = evaluate(agent, eval_env, budget.eval_episodes, cfg.env.eval_seed, trace)
+                if trace:
+                    from platform.report.attention import plot_attention
+
+                    run.log_figure(plot_attention(trace), "diagnostics/haptic_attention.png")
                 perf = {"perf/env_steps_per_s": interval_steps / train_seconds,
                         "perf/eval_s": time.perf_counter() - interval_start - train_seconds}
                 if timed_updates:

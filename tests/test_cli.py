@@ -2,7 +2,7 @@
 import pytest
 from mlflow.tracking import MlflowClient
 
-from platform.cli import UsageError, expand_ranges, split_argv
+from platform.cli import UsageError, expand_aliases, expand_ranges, split_argv
 from tests.helpers import run_platform, sqlite_uri
 
 
@@ -13,6 +13,13 @@ def test_range_expands_inclusive():
 def test_range_inside_a_list_and_on_any_integer_key():
     assert expand_ranges(["seed=0-1,7", "budget.total_steps=3-3"], {"seed"}) == (
         ["seed=0,1,7", "budget.total_steps=3"], True)
+
+
+def test_the_window_ablation_alias_expands_to_its_five_windows():
+    assert expand_aliases(["ablation=haptic,window", "seed=0"]) == (
+        ["ablation=haptic,window_1,window_2,window_4,window_6,window_10", "seed=0"], True)
+    assert expand_aliases(["ablation=window_4", "env.haptics.window=3"]) == (
+        ["ablation=window_4", "env.haptics.window=3"], False)
 
 
 def test_values_that_are_not_ranges_pass_unchanged():

@@ -6,3 +6,8 @@ eval_episodes: 1           # evaluation episodes, seeds env.eval_seed + 0..n-1
 method_overrides:          # per-method values that must shrink with the budget
   sac: {learning_starts: 100, batch_size: 64}
   ppo: {n_steps: 100, batch_size: 50, n_epochs: 2}
+  cgthwm: {model_size: 1, seed_steps: 100, iterations: 2, num_samples: 64, num_elites: 8, num_pi_trajs: 4,
+           batch_size: 32, haptic_dim: 32}
+  tdmpc2: {model_size: 1, seed_steps: 100, iterations: 2, num_samples: 64, num_elites: 8, num_pi_trajs: 4,
+           batch_size: 32}
+  tdmpc: {seed_steps: 100, iterations: 2, num_samples: 64, num_elites: 8, batch_size: 32}

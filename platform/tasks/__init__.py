@@ -5,11 +5,14 @@ from platform.tasks.maniskill import make_vector_env
 
 
 def make_env(env_cfg):
-    """One env in the dict interface: a ManiSkill task, or the built-in PointMass-v0."""
-    if env_cfg.id == "PointMass-v0":
+    """One env in the dict interface: a ManiSkill task, or a built-in point mass."""
+    if env_cfg.id in ("PointMass-v0", "PointMassHaptic-v0"):
         from platform.tasks.point_mass import PointMass
 
-        return PointMass(env_cfg.max_episode_steps)
+        if env_cfg.id == "PointMass-v0":
+            return PointMass(env_cfg.max_episode_steps)
+        window = env_cfg.haptics.window if env_cfg.haptics.enabled else None
+        return PointMass(env_cfg.max_episode_steps, hidden_goal=True, haptics_window=window)
     from platform.tasks.maniskill import make_env as make_maniskill_env
 
     return make_maniskill_env(env_cfg)

@@ -1,31 +1,47 @@
 """PointMass-v0: a 2-D point mass that must reach a goal. Built in, thousands of steps per second:
 the environment of the fast learning tests, with the same observation dict and `success` info as
-the ManiSkill tasks."""
+the ManiSkill tasks.
+
+PointMassHaptic-v0 hides the goal from ``state``; it can only be felt: the ``haptics`` window
+(k x 6, newest last, zeros before the first step) carries a spring force towards the goal. An
+agent without haptics cannot do better than a guess, which is what the haptic ablation tests.
+"""
 from __future__ import annotations
 
 import gymnasium as gym
 import numpy as np
 
 DT, DAMPING, GOAL_RADIUS = 0.1, 0.5, 0.05
+SPRING = 5.0  # N per unit of distance: the felt pull towards the hidden goal
 
 
 class PointMass(gym.Env):
-    """State: position, velocity, goal (6). Action: a force in [-1, 1]^2. Reward: 1 - tanh(4 d)."""
+    """State: position, velocity, goal (6) or, hidden, position and velocity (4). Action: a force in
+    [-1, 1]^2. Reward: 1 - tanh(4 d)."""
 
-    def __init__(self, max_episode_steps: int = 50):
-        self.max_episode_steps = max_episode_steps
-        self.observation_space = gym.spaces.Dict({"state": gym.spaces.Box(-np.inf, np.inf, (6,), np.float32)})
+    def __init__(self, max_episode_steps: int = 50, hidden_goal: bool = False, haptics_window: int | None = None):
+        self.max_episode_steps, self.hidden_goal, self.window = max_episode_steps, hidden_goal, haptics_window
+        spaces = {"state": gym.spaces.Box(-np.inf, np.inf, (4 if hidden_goal else 6,), np.float32)}
+        if haptics_window:
+            spaces["haptics"] = gym.spaces.Box(-np.inf, np.inf, (haptics_window, 6), np.float32)
+        self.observation_space = gym.spaces.Dict(spaces)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
         self._rng = np.random.default_rng()
 
     def _obs(self) -> dict:
-        return {"state": np.concatenate([self.position, self.velocity, self.goal]).astype(np.float32)}
+        parts = [self.position, self.velocity] + ([] if self.hidden_goal else [self.goal])
+        obs = {"state": np.concatenate(parts).astype(np.float32)}
+        if self.window:
+            obs["haptics"] = self.haptics.copy()
+        return obs
 
     def reset(self, *, seed=None, options=None):
         if seed is not None:
             self._rng = np.random.default_rng(seed)
         self.position, self.goal = self._rng.uniform(-1, 1, 2), self._rng.uniform(-1, 1, 2)
         self.velocity, self.t = np.zeros(2), 0
+        if self.window:
+            self.haptics = np.zeros((self.window, 6), np.float32)
         return self._obs(), {}
 
     def step(self, action):
@@ -33,6 +49,10 @@ class PointMass(gym.Env):
         self.velocity = self.velocity + DT * (force - DAMPING * self.velocity)
         self.position = np.clip(self.position + DT * self.velocity, -1.5, 1.5)
         self.t += 1
+        if self.window:
+            self.haptics = np.roll(self.haptics, -1, axis=0)
+            self.haptics[-1] = 0
+            self.haptics[-1, :2] = SPRING * (self.goal - self.position)
         distance = float(np.linalg.norm(self.position - self.goal))
         reward = 1.0 - np.tanh(4.0 * distance)
         info = {"success": distance < GOAL_RADIUS}

@@ -1,0 +1,8 @@
+# @package _global_
+# Haptic-window ablation: the last 6 frames of the wrench stream (the paper sweeps 1, 2, 4, 6, 10;
+# `ablation=window` on the command line runs all five).
+ablation:
+  name: window_6
+env:
+  haptics:
+    window: 6
