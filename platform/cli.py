@@ -151,7 +151,7 @@ def _job_override_lists(overrides: list[str]) -> list[list[str]]:
     return [job for batch in jobs for job in batch]
 
 
-CHECKPOINTING_METHODS = ("tdmpc2", "tdmpc")
+CHECKPOINTING_METHODS = ("cgthwm", "tdmpc2", "tdmpc")
 
 
 def _check_resume(cfg) -> None:

@@ -6,6 +6,7 @@ Every job of the command is checked before the first one starts.
 from __future__ import annotations
 
 import logging
+import signal
 import socket
 import sys
 
@@ -18,6 +19,10 @@ from platform import cli, tracking
 from platform.loop import train
 
 log = logging.getLogger("platform.run")
+
+
+def _raise_interrupt(signum, frame):
+    raise KeyboardInterrupt(f"signal {signum}")
 
 
 @hydra.main(config_path="../conf", config_name="config")
@@ -44,6 +49,8 @@ def main(cfg: DictConfig) -> float:
                        params=tracking.flatten(resolved), flush_every_s=cfg.tracking.flush_every_s)
     run.log_text(OmegaConf.to_yaml(resolved), "config.yaml")
     run.log_text("\n".join(hydra_cfg.overrides.task) + "\n", "overrides.txt")
+    # SIGTERM (scancel, preemption, a killed sweep) ends the job like Ctrl-C: the run is marked KILLED.
+    signal.signal(signal.SIGTERM, _raise_interrupt)
     try:
         success = train(cfg, run)
     except KeyboardInterrupt:

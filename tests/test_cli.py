@@ -64,7 +64,7 @@ def _all_runs(client):
     (["not_a_key=3"], "+not_a_key=3"),
     (["method=tdmpc2", "checkpoint.resume=/nonexistent/checkpoint.pt"], "does not exist"),
     (["method=tdmpc2", f"checkpoint.resume={__file__}"], "not a readable checkpoint"),
-    (["method=sac", f"checkpoint.resume={__file__}"], "works for tdmpc2, tdmpc, not sac"),
+    (["method=sac", f"checkpoint.resume={__file__}"], "works for cgthwm, tdmpc2, tdmpc, not sac"),
 ])
 def test_bad_input_fails_in_one_line_and_creates_no_run(store_with_one_run, bad, expected):
     uri, client = store_with_one_run
