@@ -22,7 +22,7 @@ import torch.nn as nn
 
 from agents.common.math import symlog
 from agents.common.nets import LayerNorm, Linear, Mish, SimNorm, mlp
-from agents.tdmpc2 import MODEL_SIZES, TDMPC2Agent
+from agents.tdmpc2 import TDMPC2Agent, with_model_size
 
 WRENCH = 6
 
@@ -68,8 +68,7 @@ class FusedEncoder(nn.Module):
 
 class CGTHWMAgent(TDMPC2Agent):
     def __init__(self, obs_space, action_space, params: dict, seed: int, device: str = "cpu"):
-        cfg = dict(params)
-        cfg.update({k: v for k, v in MODEL_SIZES[cfg["model_size"]].items() if cfg.get(k) is None})
+        cfg = with_model_size(params)
         encoder = None
         if "haptics" in obs_space.spaces:  # otherwise: the haptic ablation, TD-MPC2's own encoder
             window = int(obs_space["haptics"].shape[0])

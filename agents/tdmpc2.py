@@ -31,6 +31,13 @@ MODEL_SIZES = {
 }
 
 
+def with_model_size(params: dict) -> dict:
+    """The params with the widths that are null filled in from MODEL_SIZES[model_size]."""
+    cfg = dict(params)
+    cfg.update({k: v for k, v in MODEL_SIZES[cfg["model_size"]].items() if cfg.get(k) is None})
+    return cfg
+
+
 def heuristic_discount(episode_length: int, low: float = 0.95, high: float = 0.995) -> float:
     """TD-MPC2's discount from the episode length: (L/5 - 1) / (L/5), clipped to [low, high]."""
     frac = episode_length / 5
@@ -104,8 +111,7 @@ class WorldModel(nn.Module):
 class TDMPC2Agent(WorldModelAgent):
     def __init__(self, obs_space, action_space, params: dict, seed: int, device: str = "cpu",
                  encoder: nn.Module | None = None):
-        cfg = dict(params)
-        cfg.update({k: v for k, v in MODEL_SIZES[cfg["model_size"]].items() if cfg.get(k) is None})
+        cfg = with_model_size(params)
         self.cfg, self.device = cfg, torch.device(device)
         self.shapes = obs_shapes(obs_space)
         obs_dim = sum(int(np.prod(s)) for s in self.shapes.values())
@@ -116,12 +122,11 @@ class TDMPC2Agent(WorldModelAgent):
         self.seed_steps = max(1000, 5 * cfg["episode_length"]) if cfg["seed_steps"] is None else cfg["seed_steps"]
         torch.manual_seed(seed)
         self.model = WorldModel(obs_dim, self.action_dim, cfg, encoder).to(self.device).eval()  # train() only in learn
-        self.model_params = [*self.model._dynamics.parameters(), *self.model._reward.parameters(),
-                             *self.model._Qs.parameters()]
-        self.optim = torch.optim.Adam([
-            {"params": list(self.model._encoder.parameters()), "lr": cfg["lr"] * cfg["enc_lr_scale"]},
-            {"params": self.model_params}], lr=cfg["lr"])
-        self.model_params += list(self.model._encoder.parameters())  # all but the policy: clipped together
+        encoder = list(self.model._encoder.parameters())
+        rest = [*self.model._dynamics.parameters(), *self.model._reward.parameters(), *self.model._Qs.parameters()]
+        self.model_params = rest + encoder  # all but the policy: clipped together
+        self.optim = torch.optim.Adam([{"params": encoder, "lr": cfg["lr"] * cfg["enc_lr_scale"]},
+                                       {"params": rest}], lr=cfg["lr"])
         self.pi_optim = torch.optim.Adam(self.model._pi.parameters(), lr=cfg["lr"], eps=1e-5)
         self.optimizers = {"model": self.optim, "pi": self.pi_optim}
         self.scale = RunningScale(cfg["tau"])
