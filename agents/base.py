@@ -19,3 +19,10 @@ class Agent(Protocol):
 
     def update(self) -> dict[str, float]:
         """Learns from what it has observed (as many updates as are due); returns metrics."""
+
+    def stage_replay(self, mix) -> None:
+        """Curriculum runs: a replay buffer per stage, batches mixed by ``mix``, one (current,
+        previous, earliest) row per stage (eq. 6). On-policy agents keep nothing to mix."""
+
+    def set_replay_stage(self, stage: int) -> None:
+        """New transitions belong to curriculum stage ``stage`` (0-based)."""

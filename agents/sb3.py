@@ -9,8 +9,11 @@ import gymnasium as gym
 import numpy as np
 import torch
 from stable_baselines3 import PPO, SAC
+from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.logger import Logger
+from stable_baselines3.common.type_aliases import ReplayBufferSamples
 
+from agents.common.buffer import mixture_counts
 from agents.common.obs import flat_dim, flatten_obs
 
 
@@ -25,6 +28,30 @@ class _Spaces(gym.Env):
 
     def step(self, action):
         raise RuntimeError("stepped by the platform loop, not by stable-baselines3")
+
+
+class StagedSB3Replay:
+    """SAC's replay under the curriculum: one SB3 buffer per stage, batches mixed by eq. (6)."""
+
+    def __init__(self, template: ReplayBuffer, mix, seed: int):
+        self.mix, self.stage, self.rng = [tuple(m) for m in mix], 0, np.random.default_rng(seed)
+        self.buffers = [ReplayBuffer(template.buffer_size, template.observation_space, template.action_space,
+                                     device=template.device,
+                                     handle_timeout_termination=template.handle_timeout_termination)
+                        for _ in self.mix]
+        self.last_counts: np.ndarray | None = None
+
+    def size(self) -> int:
+        return sum(b.size() for b in self.buffers)
+
+    def add(self, *args) -> None:
+        self.buffers[self.stage].add(*args)
+
+    def sample(self, batch_size: int, env=None) -> ReplayBufferSamples:
+        available = [b.size() > 0 for b in self.buffers]
+        self.last_counts = mixture_counts(self.rng, batch_size, self.stage, self.mix, available)
+        parts = [self.buffers[i].sample(int(n), env) for i, n in enumerate(self.last_counts) if n]
+        return ReplayBufferSamples(*(None if field[0] is None else torch.cat(field) for field in zip(*parts)))
 
 
 class SB3Agent:
@@ -56,6 +83,14 @@ class SB3Agent:
 
     def reset(self, explore: bool) -> None:
         pass  # SAC and PPO keep no per-episode state
+
+    def stage_replay(self, mix) -> None:
+        if self.name == "sac":  # PPO is on-policy: nothing is replayed
+            self.model.replay_buffer = StagedSB3Replay(self.model.replay_buffer, mix, self.model.seed or 0)
+
+    def set_replay_stage(self, stage: int) -> None:
+        if self.name == "sac":
+            self.model.replay_buffer.stage = stage
 
     def act(self, obs: dict, explore: bool) -> np.ndarray:
         if not explore:

@@ -100,7 +100,8 @@ class WorldModel(nn.Module):
         net = self._target_Qs if target else self._Qs
         if reduce == "all":
             return net(x)
-        members = torch.randperm(self.num_q, device=x.device)[:2]
+        # two distinct members; argsort of uniforms, as torch.compile fails on randperm (torch 2.13)
+        members = torch.rand(self.num_q, device=x.device).argsort()[:2]
         q = self.two_hot.decode(net(x, members, detach=detach))
         return q.mean(0) if reduce == "avg" else q.min(0).values
 
@@ -132,25 +133,49 @@ class TDMPC2Agent(WorldModelAgent):
         self.scale = RunningScale(cfg["tau"])
         self.planner = MPPI(MPPIConfig(**{k: cfg[k] for k in (
             "horizon", "iterations", "num_samples", "num_pi_trajs", "num_elites", "temperature",
-            "min_std", "max_std")}), self.action_dim, self.discount)
+            "min_std", "max_std")}), self.action_dim, self.discount, compile_mode=self._compile_mode("plan"))
+        self._loss = self.model_loss if not cfg["compile"] else torch.compile(
+            self.model_loss, mode=self._compile_mode("update"))
         self.buffer = ReplayBuffer(cfg["buffer_size"], self.shapes, self.action_dim, self.horizon, seed=seed)
         self.rng = np.random.default_rng(seed)
         self.rho = cfg["rho"] ** torch.arange(self.horizon + 1, dtype=torch.float32, device=self.device)
         self.steps = 0
+
+    def _compile_mode(self, part: str) -> str | None:
+        """The GPU path: torch.compile, and on CUDA the plan replayed as a CUDA graph. The update
+        stays without graphs, as its optimizer steps and running Q scale run eagerly around it."""
+        if not self.cfg["compile"]:
+            return None
+        return "reduce-overhead" if part == "plan" and self.device.type == "cuda" else "default"
 
     def plan(self, z: torch.Tensor, explore: bool) -> torch.Tensor:
         return self.planner.plan(self.model, z, stream(explore), explore)
 
     def learn(self, batch: dict) -> dict[str, float]:
         """One gradient step of the model and one of the policy on a batch of sub-trajectories."""
-        cfg, model, H = self.cfg, self.model, self.horizon
         obs = flatten_batch(batch["obs"], self.shapes)              # (H+1, B, obs)
-        action, reward = batch["action"], batch["reward"]          # (H, B, A), (H, B, 1)
+        self.model.train()
+        loss, zs, consistency, reward_loss, value_loss = self._loss(obs, batch["action"], batch["reward"])
+        self.optim.zero_grad(set_to_none=True)
+        loss.backward()
+        grad_norm = torch.nn.utils.clip_grad_norm_(self.model_params, self.cfg["grad_clip_norm"])
+        self.optim.step()
+
+        pi_loss = self._update_pi(zs.detach())
+        self.model.update_targets(self.cfg["tau"])
+        self.model.eval()
+        return {"consistency_loss": float(consistency.detach()), "reward_loss": float(reward_loss.detach()),
+                "value_loss": float(value_loss.detach()), "pi_loss": pi_loss, "grad_norm": float(grad_norm),
+                "q_scale": float(self.scale.value)}
+
+    def model_loss(self, obs: torch.Tensor, action: torch.Tensor, reward: torch.Tensor):
+        """The world-model loss on sub-trajectories (H+1, B, obs), (H, B, A), (H, B, 1) -> (loss, the
+        imagined latents (H+1, B, L), and the consistency, reward and value terms)."""
+        cfg, model, H = self.cfg, self.model, self.horizon
         with torch.no_grad():
             next_z = model.encode(obs[1:])
             td_target = reward + self.discount * model.Q(next_z, model.pi(next_z)[0], "min", target=True)
 
-        model.train()
         z = model.encode(obs[0])
         zs, consistency = [z], 0.0
         for t in range(H):
@@ -166,17 +191,7 @@ class TDMPC2Agent(WorldModelAgent):
                       * rho).mean()
         loss = (cfg["consistency_coef"] * consistency / H + cfg["reward_coef"] * reward_loss
                 + cfg["value_coef"] * value_loss)
-        self.optim.zero_grad(set_to_none=True)
-        loss.backward()
-        grad_norm = torch.nn.utils.clip_grad_norm_(self.model_params, cfg["grad_clip_norm"])
-        self.optim.step()
-
-        pi_loss = self._update_pi(zs.detach())
-        model.update_targets(cfg["tau"])
-        model.eval()
-        return {"consistency_loss": float(consistency.detach()) / H, "reward_loss": float(reward_loss.detach()),
-                "value_loss": float(value_loss.detach()), "pi_loss": pi_loss, "grad_norm": float(grad_norm),
-                "q_scale": float(self.scale.value)}
+        return loss, zs, consistency / H, reward_loss, value_loss
 
     def _update_pi(self, zs: torch.Tensor) -> float:
         """Maximise scaled Q plus a little entropy along the imagined latents, rho-weighted."""

@@ -2,6 +2,7 @@
 defaults:
   - method: cgthwm         # the paper's method; baselines: sac, ppo, tdmpc2, tdmpc
   - env: peg_insertion_side
+  - curriculum: contact_geometry
   - ablation: none
   - budget: smoke
   - tracking: embedded

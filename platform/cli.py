@@ -16,7 +16,7 @@ from omegaconf import OmegaConf
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 CONF_DIR = REPO_ROOT / "conf"
-PROJECT_GROUPS = ("method", "env", "ablation", "budget", "tracking")
+PROJECT_GROUPS = ("method", "env", "curriculum", "ablation", "budget", "tracking")
 # Hydra flags that take the next argv item as their value.
 FLAGS_WITH_VALUE = {"-c", "--cfg", "-p", "--package", "-cn", "--config-name",
                     "-cp", "--config-path", "-cd", "--config-dir", "-i", "--info"}
@@ -166,6 +166,20 @@ def _check_resume(cfg) -> None:
         raise UsageError(str(exc)) from None
 
 
+def _check_curriculum(cfg) -> None:
+    from platform.curriculum import CURRICULUM_ENVS, Curriculum, curriculum_enabled
+
+    if not curriculum_enabled(cfg):
+        return
+    if cfg.env.id not in CURRICULUM_ENVS:
+        raise UsageError(f"the curriculum needs {' or '.join(CURRICULUM_ENVS)}, not {cfg.env.id}; "
+                         "set curriculum.enabled=false or pick env=complex_peg_hole")
+    try:
+        Curriculum(OmegaConf.merge(cfg.curriculum, cfg.budget.get("curriculum_overrides") or {}), seed=0)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+
+
 def preflight(argv: list[str]) -> list[str]:
     """Returns the argv Hydra should see; raises UsageError on a bad command line."""
     from platform import tracking
@@ -191,6 +205,7 @@ def preflight(argv: list[str]) -> list[str]:
             raise UsageError(f"seed must be a non-negative integer, got {cfg.seed!r}")
         if cfg.checkpoint.resume:
             _check_resume(cfg)
+        _check_curriculum(cfg)
         uri = tracking.resolve_uri(cfg.tracking.uri)
         if uri not in checked_uris:
             tracking.check_reachable(uri)

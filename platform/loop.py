@@ -60,7 +60,8 @@ def train(cfg: DictConfig, run) -> float:
     Returns the last evaluation's success rate (the objective for sweeps).
     """
     from agents import make_agent
-    from agents.common.checkpoint import load_checkpoint, save_checkpoint
+    from agents.common.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+    from platform.curriculum import Curriculum, curriculum_enabled, reset_options
     from platform.tasks import make_env
 
     seed_everything(cfg.seed)
@@ -70,13 +71,38 @@ def train(cfg: DictConfig, run) -> float:
     budget, tag = cfg.budget, f"[{cfg.method.name} seed={cfg.seed}]"
     if hasattr(agent, "parameter_count"):
         run.set_tag("parameters", agent.parameter_count)
+    # The contact-geometry curriculum picks each training episode's task; without it episodes
+    # sample the env's full distribution into one replay buffer.
+    curriculum = Curriculum(cfg.curriculum, cfg.seed) if curriculum_enabled(cfg) else None
+    run.set_tag("curriculum", curriculum is not None)
+    if curriculum is not None:
+        agent.stage_replay(cfg.curriculum.replay_mix)
     first_step = 1
     if cfg.checkpoint.resume:
-        first_step = load_checkpoint(agent, cfg.checkpoint.resume)["step"] + 1
+        def same_curriculum(extra: dict) -> None:
+            written_with = extra.get("curriculum") is not None
+            if written_with != (curriculum is not None):
+                raise CheckpointError(f"{cfg.checkpoint.resume} was written {'with' if written_with else 'without'} "
+                                      f"the curriculum; resume with curriculum.enabled={str(written_with).lower()}")
+
+        extra = load_checkpoint(agent, cfg.checkpoint.resume, same_curriculum)
+        first_step = extra["step"] + 1
+        if curriculum is not None:
+            curriculum.load_state_dict(extra["curriculum"])
         log.info("%s resumed from %s at step %d", tag, cfg.checkpoint.resume, first_step - 1)
-    try:
-        obs, _ = env.reset(seed=cfg.seed)
+
+    def start_episode(step: int, seed: int | None = None):
+        """Resets the training env: to the curriculum's next task, or from the full distribution."""
         agent.reset(explore=True)
+        if curriculum is None:
+            return env.reset(seed=seed)[0], None
+        task = curriculum.next_task(step)
+        agent.set_replay_stage(curriculum.stage)
+        options = reset_options(task, cfg.env.id, cfg.curriculum.perturbation_intervals)
+        return env.reset(seed=task.seed, options=options)[0], task
+
+    try:
+        obs, task = start_episode(first_step, seed=cfg.seed)
         episode_return, episode_len, episode_success = 0.0, 0, False
         update_sums, update_count = {}, 0          # per episode, for the loss metrics
         update_seconds, timed_updates = 0.0, 0     # per evaluation interval, for perf/update_ms
@@ -108,9 +134,12 @@ def train(cfg: DictConfig, run) -> float:
                            "train/success_at_end": float(info["success"])}
                 if update_count:
                     episode |= {f"update/{k.split('/')[-1]}": v / update_count for k, v in update_sums.items()}
+                if curriculum is not None:
+                    episode |= curriculum.record(task, episode_success, step)
+                    if "curriculum/promotion" in episode:
+                        log.info("%s step %d: curriculum promoted to stage %d", tag, step, curriculum.stage + 1)
                 run.log_metrics(episode, step)
-                obs, _ = env.reset()
-                agent.reset(explore=True)
+                obs, task = start_episode(step + 1)
                 episode_return, episode_len, episode_success = 0.0, 0, False
                 update_sums, update_count = {}, 0
             else:
@@ -125,6 +154,10 @@ def train(cfg: DictConfig, run) -> float:
                     from platform.report.attention import plot_attention
 
                     run.log_figure(plot_attention(trace), "diagnostics/haptic_attention.png")
+                if curriculum is not None and step == budget.total_steps and curriculum.history:
+                    from platform.report.curriculum import plot_timeline
+
+                    run.log_figure(plot_timeline(curriculum), "diagnostics/curriculum_timeline.png")
                 perf = {"perf/env_steps_per_s": interval_steps / train_seconds,
                         "perf/eval_s": time.perf_counter() - interval_start - train_seconds}
                 if timed_updates:
@@ -140,7 +173,8 @@ def train(cfg: DictConfig, run) -> float:
 
             if hasattr(agent, "state_dict") and (
                     step == budget.total_steps or (cfg.checkpoint.every and step % cfg.checkpoint.every == 0)):
-                save_checkpoint(agent, cfg.checkpoint.path, {"step": step})
+                save_checkpoint(agent, cfg.checkpoint.path, {
+                    "step": step, "curriculum": None if curriculum is None else curriculum.state_dict()})
                 run.set_tag("checkpoint", cfg.checkpoint.path)
         return float(eval_metrics.get("eval/success_once", float("nan")))
     finally:

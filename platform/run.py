@@ -32,8 +32,9 @@ def main(cfg: DictConfig) -> float:
         import torch
 
         torch.set_num_threads(cfg.torch_threads)
-    with open_dict(cfg):  # the budget shrinks some method values (e.g. SAC's learning_starts)
+    with open_dict(cfg):  # the budget shrinks some method and curriculum values (e.g. SAC's learning_starts)
         cfg.method = OmegaConf.merge(cfg.method, cfg.budget.method_overrides.get(cfg.method.name, {}))
+        cfg.curriculum = OmegaConf.merge(cfg.curriculum, cfg.budget.get("curriculum_overrides") or {})
     resolved = OmegaConf.to_container(cfg, resolve=True)
     multirun = hydra_cfg.mode == RunMode.MULTIRUN
     tags = {

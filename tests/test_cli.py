@@ -65,6 +65,9 @@ def _all_runs(client):
     (["method=tdmpc2", "checkpoint.resume=/nonexistent/checkpoint.pt"], "does not exist"),
     (["method=tdmpc2", f"checkpoint.resume={__file__}"], "not a readable checkpoint"),
     (["method=sac", f"checkpoint.resume={__file__}"], "works for cgthwm, tdmpc2, tdmpc, not sac"),
+    (["env=push_cube", "curriculum.enabled=true"], "the curriculum needs ComplexPegHole-v1 or PegInsertionSide-v1"),
+    (["curriculum.thresholds=[0.7]"], "curriculum.thresholds needs 2 values"),
+    (["curriculum=nonexistent"], "unknown curriculum"),
 ])
 def test_bad_input_fails_in_one_line_and_creates_no_run(store_with_one_run, bad, expected):
     uri, client = store_with_one_run

@@ -174,3 +174,29 @@ def test_a_corrupt_checkpoint_is_refused_with_a_one_line_error(tmp_path):
     with pytest.raises(CheckpointError, match="broken.pt.*not a readable checkpoint") as error:
         load_checkpoint(agent, path)
     assert "\n" not in str(error.value)
+
+
+@pytest.mark.integration
+def test_the_compiled_path_plans_and_updates_like_the_eager_one():
+    """compile=true (the GPU path, here on the CPU backend) changes speed, not results: with inductor
+    drawing random numbers as eager torch does, the same seed gives the same plans and updates."""
+    from agents import make_agent
+    from torch._inductor import config as inductor
+
+    tiny = dict(model_size=1, enc_dim=32, mlp_dim=32, latent_dim=16, num_samples=32, num_pi_trajs=4,
+                num_elites=4, iterations=2, batch_size=8, seed_steps=20)
+    obs = {"state": np.linspace(-1, 1, 43, dtype=np.float32)}
+    results = []
+    with inductor.patch(fallback_random=True):
+        for compile_ in (False, True):
+            agent = make_agent("tdmpc2", OBS, ACTIONS, method_params("tdmpc2", compile=compile_, **tiny), seed=0)
+            _fill(agent, 60, episode=30)
+            torch.manual_seed(1)  # plans first: MPPI's elite choice would amplify float-level drift of updates
+            actions = [agent.act(obs, explore=explore) for explore in (False, True, True)]
+            updates = [agent.update() for _ in range(2)]
+            results.append((updates, actions))
+    (eager_updates, eager_actions), (compiled_updates, compiled_actions) = results
+    for eager, compiled in zip(eager_updates, compiled_updates):
+        assert eager.keys() == compiled.keys()
+        np.testing.assert_allclose([compiled[k] for k in eager], list(eager.values()), rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(compiled_actions, eager_actions, rtol=1e-4, atol=1e-5)

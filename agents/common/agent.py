@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from agents.common.buffer import StagedReplay
 from agents.common.nets import param_count
 from agents.common.obs import flatten_batch
 
@@ -37,6 +38,13 @@ class WorldModelAgent:
         if explore and self.steps < self.seed_steps:
             return self.rng.uniform(-1, 1, self.action_dim).astype(np.float32)
         return self.plan(self.encode_obs(obs), explore).cpu().numpy()
+
+    def stage_replay(self, mix) -> None:
+        """Curriculum runs: one replay buffer per stage from now on, batches mixed by ``mix`` (eq. 6)."""
+        self.buffer = StagedReplay(self.buffer, mix, seed=int(self.rng.integers(2**31)))
+
+    def set_replay_stage(self, stage: int) -> None:
+        self.buffer.stage = stage
 
     def observe(self, obs, action, reward, next_obs, terminated, truncated) -> None:
         self.buffer.add(obs, action, reward, next_obs, terminated or truncated)

@@ -112,3 +112,66 @@ class ReplayBuffer:
         self.size, self.cursor, self.episode_count = n, state["cursor"], state["episode_count"]
         self._open = state["open"]
         self.rng.bit_generator.state = state["rng"]
+
+
+def mixture_counts(rng: np.random.Generator, batch_size: int, stage: int, mix, available) -> np.ndarray:
+    """Eq. (6): how many of a batch each stage's buffer gives, drawn from the stage's proportions
+    (current, previous, earliest) and renormalised over the buffers that hold samples yet."""
+    current, previous, early = mix[stage]
+    p = np.zeros(len(available))
+    p[stage] += current
+    if stage >= 1:
+        p[stage - 1] += previous
+    if stage >= 2:
+        p[0] += early
+    p = p * np.asarray(available, dtype=float)
+    if p.sum() == 0:
+        raise RuntimeError("no curriculum stage's replay buffer holds a sample yet")
+    return rng.multinomial(batch_size, p / p.sum())
+
+
+class StagedReplay:
+    """The curriculum's replay: one ReplayBuffer per stage, the current stage's gets new episodes,
+    batches are mixed across stages by ``mix`` (a (current, previous, earliest) row per stage)."""
+
+    def __init__(self, template: ReplayBuffer, mix, seed: int = 0):
+        self.mix, self.stage, self.horizon = [tuple(m) for m in mix], 0, template.horizon
+        shapes = {k: v.shape[1:] for k, v in template.obs.items()}
+        self.buffers = [ReplayBuffer(template.capacity, shapes, template.action.shape[1], template.horizon,
+                                     seed=seed + 1 + i, prioritized=template.prioritized, alpha=template.alpha,
+                                     beta=template.beta) for i in range(len(self.mix))]
+        self.rng = np.random.default_rng(seed)
+        self.last_counts: np.ndarray | None = None
+
+    @property
+    def size(self) -> int:
+        return sum(b.size for b in self.buffers)
+
+    def add(self, obs: dict, action: np.ndarray, reward: float, next_obs: dict, done: bool) -> None:
+        self.buffers[self.stage].add(obs, action, reward, next_obs, done)
+
+    def sample(self, batch_size: int, device: str = "cpu") -> dict:
+        available = [b.size >= self.horizon + 2 for b in self.buffers]  # one whole sub-trajectory at least
+        self.last_counts = mixture_counts(self.rng, batch_size, self.stage, self.mix, available)
+        parts = [(i, self.buffers[i].sample(int(n), device)) for i, n in enumerate(self.last_counts) if n]
+        batch = {"obs": {k: torch.cat([p["obs"][k] for _, p in parts], 1) for k in parts[0][1]["obs"]},
+                 "action": torch.cat([p["action"] for _, p in parts], 1),
+                 "reward": torch.cat([p["reward"] for _, p in parts], 1)}
+        if "weight" in parts[0][1]:
+            batch["weight"] = torch.cat([p["weight"] for _, p in parts], 0)
+        return batch
+
+    def update_priorities(self, priorities: np.ndarray) -> None:
+        offsets = np.cumsum([0, *self.last_counts])
+        for i, buffer in enumerate(self.buffers):
+            if self.last_counts[i]:
+                buffer.update_priorities(priorities[offsets[i]:offsets[i + 1]])
+
+    def state_dict(self) -> dict:
+        return {"stage": self.stage, "rng": self.rng.bit_generator.state,
+                "buffers": [b.state_dict() for b in self.buffers]}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.stage, self.rng.bit_generator.state = state["stage"], state["rng"]
+        for buffer, buffer_state in zip(self.buffers, state["buffers"]):
+            buffer.load_state_dict(buffer_state)

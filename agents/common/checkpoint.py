@@ -33,8 +33,9 @@ def check_readable(path: Path) -> None:
                                   "delete it or resume from another file")
 
 
-def load_checkpoint(agent, path: Path) -> dict:
-    """Restores ``agent`` in place; returns the ``extra`` saved with it."""
+def load_checkpoint(agent, path: Path, check_extra=None) -> dict:
+    """Restores ``agent`` in place; returns the ``extra`` saved with it. ``check_extra(extra)``
+    may raise CheckpointError before anything is restored."""
     path = Path(path)
     check_readable(path)
     try:
@@ -46,5 +47,7 @@ def load_checkpoint(agent, path: Path) -> dict:
         found = saved.get("agent") if isinstance(saved, dict) else type(saved).__name__
         raise CheckpointError(f"{path} holds a {found} checkpoint, not {type(agent).__name__}; "
                               "resume with the method that wrote it")
+    if check_extra is not None:
+        check_extra(saved.get("extra", {}))
     agent.load_state_dict(saved["state"])
     return saved.get("extra", {})

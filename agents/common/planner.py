@@ -26,10 +26,14 @@ class MPPIConfig:
 
 
 class MPPI:
-    def __init__(self, cfg: MPPIConfig, action_dim: int, discount: float, generator: torch.Generator | None = None):
+    def __init__(self, cfg: MPPIConfig, action_dim: int, discount: float, generator: torch.Generator | None = None,
+                 compile_mode: str | None = None):
+        """``compile_mode``: None runs eagerly; otherwise the search is torch.compile'd in that mode
+        ("reduce-overhead" on a GPU replays it as a CUDA graph)."""
         self.cfg, self.action_dim, self.discount = cfg, action_dim, discount
         self.generator = generator
         self.previous_mean: dict[str, torch.Tensor | None] = {}  # per stream (training, evaluation)
+        self._search = self.search if compile_mode is None else torch.compile(self.search, mode=compile_mode)
 
     def reset(self, stream: str) -> None:
         """A new episode in `stream`: no warm start from the last one."""
@@ -53,7 +57,20 @@ class MPPI:
         """The first action of the best sequence from latent `z` (1, L); ``explore`` adds the
         elites' spread as noise. ``horizon`` and ``min_std`` override the config (TD-MPC's schedules)."""
         cfg, device = self.cfg, z.device
-        horizon, min_std = horizon or cfg.horizon, cfg.min_std if min_std is None else min_std
+        horizon = horizon or cfg.horizon
+        min_std = torch.tensor(cfg.min_std if min_std is None else min_std, device=device)  # a tensor: no recompiles
+        mean = torch.zeros(horizon, self.action_dim, device=device)
+        previous = self.previous_mean.get(stream)
+        if previous is not None:  # warm start: last step's plan, shifted by one step
+            keep = min(horizon, previous.shape[0]) - 1
+            mean[:keep] = previous[1:keep + 1]
+        mean, action = self._search(model, z, mean, min_std, explore)
+        self.previous_mean[stream] = mean.clone()  # a CUDA graph reuses its output memory on the next call
+        return action.clone()
+
+    def search(self, model, z: torch.Tensor, mean: torch.Tensor, min_std: torch.Tensor, explore: bool):
+        """MPPI iterations from an initial mean (H, A): -> (the final mean, the action to take)."""
+        cfg, device, (horizon, _) = self.cfg, z.device, mean.shape
         n_pi, n = cfg.num_pi_trajs, cfg.num_samples
         actions = torch.empty(horizon, n, self.action_dim, device=device)
         if n_pi:  # the policy prior's own trajectories, fixed over the iterations
@@ -62,12 +79,7 @@ class MPPI:
                 actions[t, :n_pi] = model.pi(pz)[0]
                 if t < horizon - 1:
                     pz = model.next(pz, actions[t, :n_pi])
-        mean = torch.zeros(horizon, self.action_dim, device=device)
         std = torch.full((horizon, self.action_dim), cfg.max_std, device=device)
-        previous = self.previous_mean.get(stream)
-        if previous is not None:  # warm start: last step's plan, shifted by one step
-            keep = min(horizon, previous.shape[0]) - 1
-            mean[:keep] = previous[1:keep + 1]
         z = z.expand(n, -1)
         for _ in range(cfg.iterations):
             noise = self._randn(horizon, n - n_pi, self.action_dim, device=device)
@@ -80,10 +92,9 @@ class MPPI:
             new_mean = torch.einsum("e,hea->ha", score, elite_actions)
             new_std = torch.einsum("e,hea->ha", score, (elite_actions - new_mean.unsqueeze(1)) ** 2).sqrt()
             mean = cfg.momentum * mean + (1 - cfg.momentum) * new_mean
-            std = new_std.clamp(min_std, cfg.max_std)
-        self.previous_mean[stream] = mean
+            std = torch.maximum(new_std, min_std).clamp(max=cfg.max_std)
         pick = torch.multinomial(score, 1, generator=self.generator)
         action = elite_actions[0, pick[0]]
         if explore:
             action = (action + std[0] * self._randn(self.action_dim, device=device)).clamp(-1, 1)
-        return action
+        return mean, action

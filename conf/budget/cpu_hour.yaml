@@ -10,3 +10,4 @@ method_overrides:
   ppo: {n_steps: 1000, batch_size: 250}
   tdmpc2: {model_size: 1, iterations: 4, num_samples: 128, num_elites: 16, num_pi_trajs: 6, batch_size: 128}
   tdmpc: {iterations: 4, num_samples: 128, num_elites: 16, batch_size: 128, seed_steps: 1000}
+curriculum_overrides: {}

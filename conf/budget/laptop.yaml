@@ -4,3 +4,4 @@ total_steps: 100000
 eval_every: 5000
 eval_episodes: 10
 method_overrides: {}
+curriculum_overrides: {dwell_steps: 10000, smoothing_steps: 5000}   # stages that fit in 100k steps

@@ -4,3 +4,4 @@ total_steps: 5000000
 eval_every: 50000
 eval_episodes: 20
 method_overrides: {}
+curriculum_overrides: {}

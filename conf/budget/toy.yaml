@@ -13,3 +13,4 @@ method_overrides:
           std_schedule: [0.5, 0.05, 2000], iterations: 4, num_samples: 128, num_elites: 16, batch_size: 64}
   sac: {learning_starts: 500}
   ppo: {n_steps: 500, batch_size: 100}
+curriculum_overrides: {}

@@ -40,3 +40,4 @@ enc_lr_scale: 0.3          # encoder learning rate = lr x this
 grad_clip_norm: 20
 buffer_size: 1000000       # transitions kept
 seed_steps: null           # uniform random actions first; null: max(1000, 5 x episode length)
+compile: false             # the GPU path: torch.compile plan and update (on CUDA the plan as a CUDA graph)

@@ -47,8 +47,10 @@ def _make_maniskill(env_cfg, num_envs: int):
 
     _freeze_imported_objects()
     task_kwargs = dict(env_cfg.get("task_kwargs") or {})
+    # The original task plus a `perturbation` reset option for the curriculum; the same without it.
+    env_id = "PegInsertionSidePerturbed-v1" if env_cfg.id == "PegInsertionSide-v1" else env_cfg.id
     return gym.make(
-        env_cfg.id,
+        env_id,
         obs_mode=env_cfg.obs_mode,
         control_mode=env_cfg.control_mode,
         reward_mode=env_cfg.reward_mode,

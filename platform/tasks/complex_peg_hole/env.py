@@ -15,13 +15,13 @@ import pandas as pd
 import sapien
 import torch
 from matplotlib.path import Path as PolygonPath
-from mani_skill.envs.tasks.tabletop.peg_insertion_side import PegInsertionSideEnv
 from mani_skill.utils import sapien_utils
 from mani_skill.utils.registration import register_env
 from mani_skill.utils.structs import Actor, Pose
 from shapely import affinity
 
 from platform.tasks.complex_peg_hole.dataset import TIERS, annotation_vector, build_table, geometry_of, mesh_files
+from platform.tasks.peg_insertion import PerturbedPegInsertionSideEnv
 
 # Rotations about the hole axis that map a section onto itself (0: any, no alignment needed).
 SYMMETRY = {"circle": 0.0, "triangle": 2 * np.pi / 3, "square": np.pi / 2, "rectangle": np.pi,
@@ -72,7 +72,7 @@ def goal_clearance_lift(rot: np.ndarray, centre_height: float, shape, size: floa
 
 
 @register_env("ComplexPegHole-v1", max_episode_steps=100)
-class ComplexPegHoleEnv(PegInsertionSideEnv):
+class ComplexPegHoleEnv(PerturbedPegInsertionSideEnv):
     def __init__(self, *args, dataset: str | pd.DataFrame | None = None, dataset_size: int = 100_000,
                  dataset_seed: int = 0, tier: str | None = None, object_ids=None, **kwargs):
         table = dataset if isinstance(dataset, pd.DataFrame) else (
@@ -86,6 +86,7 @@ class ComplexPegHoleEnv(PegInsertionSideEnv):
         if table.empty:
             raise ValueError("no ComplexPeg-Hole object matches the chosen tier/object_ids")
         self.table = table.reset_index(drop=True)
+        self.tier_rows = {t: np.flatnonzero(self.table.tier.to_numpy() == t) for t in TIERS}
         super().__init__(*args, **kwargs)
 
     def _load_scene(self, options: dict):
@@ -93,7 +94,12 @@ class ComplexPegHoleEnv(PegInsertionSideEnv):
 
         self.table_scene = TableSceneBuilder(self)
         self.table_scene.build()
-        picks = [int(rng.randint(len(self.table))) for rng in self._batched_episode_rng]
+        rows = np.arange(len(self.table))
+        if options.get("tier") is not None:  # the curriculum's geometry bucket
+            rows = self.tier_rows[options["tier"]]
+            if len(rows) == 0:
+                raise ValueError(f"this env's objects hold no {options['tier']!r} object; widen tier/object_ids")
+        picks = [int(rows[rng.randint(len(rows))]) for rng in self._batched_episode_rng]
         self.rows = [self.table.iloc[i] for i in picks]
         self.shapes = [geometry_of(row) for row in self.rows]
         pegs, boxes = [], []

@@ -1,0 +1,46 @@
+"""PegInsertionSide-v1 whose initial perturbations can be drawn from a chosen interval: the
+curriculum's second axis. Without the ``perturbation`` reset option it is the original task.
+
+``reset(options={"perturbation": [lo, hi]})`` draws every coordinate of the peg's and the box's
+planar offset and heading from the original's nominal pose as ±U(lo, hi) times the original's
+half-range, so [0, 1] is the original's distribution and [2/3, 1] its outer third.
+"""
+from __future__ import annotations
+
+import numpy as np
+import torch
+from mani_skill.envs.tasks.tabletop.peg_insertion_side import PegInsertionSideEnv
+from mani_skill.utils.registration import register_env
+from mani_skill.utils.structs import Pose
+
+# PegInsertionSide-v1's randomization: centre and half-range of x, y (m) and heading (rad).
+PEG_RANGE = {"centre": (0.0, -0.15, np.pi / 2), "half_range": (0.1, 0.15, np.pi / 3)}
+BOX_RANGE = {"centre": (0.0, 0.3, np.pi / 2), "half_range": (0.05, 0.1, np.pi / 8)}
+
+
+def interval_offsets(n: int, low: float, high: float) -> torch.Tensor:
+    """(n, 3) offsets in units of the half-range, |offset| in [low, high], random signs."""
+    magnitude = low + (high - low) * torch.rand(n, 3)
+    return magnitude * torch.where(torch.rand(n, 3) < 0.5, -1.0, 1.0)
+
+
+def _planar_pose(ranges: dict, offsets: torch.Tensor, height: torch.Tensor) -> Pose:
+    xyyaw = torch.tensor(ranges["centre"]) + offsets * torch.tensor(ranges["half_range"])
+    p = torch.stack([xyyaw[:, 0], xyyaw[:, 1], height], dim=1)
+    half = xyyaw[:, 2] / 2  # a rotation about z
+    q = torch.stack([torch.cos(half), torch.zeros_like(half), torch.zeros_like(half), torch.sin(half)], dim=1)
+    return Pose.create_from_pq(p, q)
+
+
+@register_env("PegInsertionSidePerturbed-v1", max_episode_steps=100)
+class PerturbedPegInsertionSideEnv(PegInsertionSideEnv):
+    def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
+        super()._initialize_episode(env_idx, options)
+        interval = options.get("perturbation")
+        if interval is None:
+            return
+        low, high = interval
+        with torch.device(self.device):
+            n = len(env_idx)
+            self.peg.set_pose(_planar_pose(PEG_RANGE, interval_offsets(n, low, high), self.peg.pose.p[env_idx, 2]))
+            self.box.set_pose(_planar_pose(BOX_RANGE, interval_offsets(n, low, high), self.box.pose.p[env_idx, 2]))
