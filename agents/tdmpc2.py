@@ -100,8 +100,8 @@ class WorldModel(nn.Module):
         net = self._target_Qs if target else self._Qs
         if reduce == "all":
             return net(x)
-        # two distinct members; argsort of uniforms, as torch.compile fails on randperm (torch 2.13)
-        members = torch.rand(self.num_q, device=x.device).argsort()[:2]
+        # two random members; of two there is nothing to choose (and torch.compile fails on randperm(2))
+        members = torch.randperm(self.num_q, device=x.device)[:2] if self.num_q > 2 else None
         q = self.two_hot.decode(net(x, members, detach=detach))
         return q.mean(0) if reduce == "avg" else q.min(0).values
 
@@ -134,8 +134,9 @@ class TDMPC2Agent(WorldModelAgent):
         self.planner = MPPI(MPPIConfig(**{k: cfg[k] for k in (
             "horizon", "iterations", "num_samples", "num_pi_trajs", "num_elites", "temperature",
             "min_std", "max_std")}), self.action_dim, self.discount, compile_mode=self._compile_mode("plan"))
-        self._loss = self.model_loss if not cfg["compile"] else torch.compile(
-            self.model_loss, mode=self._compile_mode("update"))
+        self._targets, self._loss = (self.targets, self.model_loss) if not cfg["compile"] else (
+            torch.compile(self.targets, mode=self._compile_mode("update")),
+            torch.compile(self.model_loss, mode=self._compile_mode("update")))
         self.buffer = ReplayBuffer(cfg["buffer_size"], self.shapes, self.action_dim, self.horizon, seed=seed)
         self.rng = np.random.default_rng(seed)
         self.rho = cfg["rho"] ** torch.arange(self.horizon + 1, dtype=torch.float32, device=self.device)
@@ -154,8 +155,10 @@ class TDMPC2Agent(WorldModelAgent):
     def learn(self, batch: dict) -> dict[str, float]:
         """One gradient step of the model and one of the policy on a batch of sub-trajectories."""
         obs = flatten_batch(batch["obs"], self.shapes)              # (H+1, B, obs)
+        next_z, td_target = self._targets(obs, batch["reward"])     # in eval mode: no dropout in the targets
         self.model.train()
-        loss, zs, consistency, reward_loss, value_loss = self._loss(obs, batch["action"], batch["reward"])
+        loss, zs, consistency, reward_loss, value_loss = self._loss(obs, batch["action"], batch["reward"],
+                                                                    next_z, td_target)
         self.optim.zero_grad(set_to_none=True)
         loss.backward()
         grad_norm = torch.nn.utils.clip_grad_norm_(self.model_params, self.cfg["grad_clip_norm"])
@@ -168,14 +171,17 @@ class TDMPC2Agent(WorldModelAgent):
                 "value_loss": float(value_loss.detach()), "pi_loss": pi_loss, "grad_norm": float(grad_norm),
                 "q_scale": float(self.scale.value)}
 
-    def model_loss(self, obs: torch.Tensor, action: torch.Tensor, reward: torch.Tensor):
+    @torch.no_grad()
+    def targets(self, obs: torch.Tensor, reward: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The consistency targets (encoded next observations) and the TD targets, (H, B, L), (H, B, 1)."""
+        next_z = self.model.encode(obs[1:])
+        return next_z, reward + self.discount * self.model.Q(next_z, self.model.pi(next_z)[0], "min", target=True)
+
+    def model_loss(self, obs: torch.Tensor, action: torch.Tensor, reward: torch.Tensor, next_z: torch.Tensor,
+                   td_target: torch.Tensor):
         """The world-model loss on sub-trajectories (H+1, B, obs), (H, B, A), (H, B, 1) -> (loss, the
         imagined latents (H+1, B, L), and the consistency, reward and value terms)."""
         cfg, model, H = self.cfg, self.model, self.horizon
-        with torch.no_grad():
-            next_z = model.encode(obs[1:])
-            td_target = reward + self.discount * model.Q(next_z, model.pi(next_z)[0], "min", target=True)
-
         z = model.encode(obs[0])
         zs, consistency = [z], 0.0
         for t in range(H):

@@ -84,6 +84,7 @@ def test_haptics_decide_the_toy_task(tmp_path):
     """PointMassHaptic-v0 hides the goal from the state; only the force window shows it."""
     uri = sqlite_uri(tmp_path / "mlflow.db")
     jobs = {ablation: start_platform("method=cgthwm", "env=point_mass_haptic", "budget=toy", f"ablation={ablation}",
+                                     "budget.total_steps=4000", "budget.eval_every=2000",
                                      "seed=0", "torch_threads=1", f"tracking.uri={uri}",
                                      f"hydra.run.dir={tmp_path / ablation}", log=tmp_path / f"{ablation}.log")
             for ablation in ("none", "haptic")}  # one core each
