@@ -184,7 +184,7 @@ def test_the_compiled_path_plans_and_updates_like_the_eager_one():
     from torch._inductor import config as inductor
 
     tiny = dict(model_size=1, enc_dim=32, mlp_dim=32, latent_dim=16, num_samples=32, num_pi_trajs=4,
-                num_elites=4, iterations=2, batch_size=8, seed_steps=20)
+                num_elites=4, iterations=2, horizon=2, batch_size=8, seed_steps=20)
     obs = {"state": np.linspace(-1, 1, 43, dtype=np.float32)}
     results = []
     with inductor.patch(fallback_random=True):
