@@ -17,7 +17,7 @@ import torch.nn.functional as F
 from agents.common.agent import WorldModelAgent, stream
 from agents.common.buffer import ReplayBuffer
 from agents.common.math import TwoHot
-from agents.common.nets import SimNorm, mlp, soft_update, squashed_gaussian
+from agents.common.nets import SimNorm, maybe_compile, mlp, soft_update, squashed_gaussian
 from agents.common.obs import flatten_batch, obs_shapes
 from agents.common.planner import MPPI, MPPIConfig
 
@@ -134,9 +134,8 @@ class TDMPC2Agent(WorldModelAgent):
         self.planner = MPPI(MPPIConfig(**{k: cfg[k] for k in (
             "horizon", "iterations", "num_samples", "num_pi_trajs", "num_elites", "temperature",
             "min_std", "max_std")}), self.action_dim, self.discount, compile_mode=self._compile_mode("plan"))
-        self._targets, self._loss = (self.targets, self.model_loss) if not cfg["compile"] else (
-            torch.compile(self.targets, mode=self._compile_mode("update")),
-            torch.compile(self.model_loss, mode=self._compile_mode("update")))
+        self._targets = maybe_compile(self.targets, self._compile_mode("update"))
+        self._loss = maybe_compile(self.model_loss, self._compile_mode("update"))
         self.buffer = ReplayBuffer(cfg["buffer_size"], self.shapes, self.action_dim, self.horizon, seed=seed)
         self.rng = np.random.default_rng(seed)
         self.rho = cfg["rho"] ** torch.arange(self.horizon + 1, dtype=torch.float32, device=self.device)

@@ -12,7 +12,7 @@ import re
 import sys
 from pathlib import Path
 
-from omegaconf import OmegaConf
+from omegaconf import OmegaConf, open_dict
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 CONF_DIR = REPO_ROOT / "conf"
@@ -166,6 +166,13 @@ def _check_resume(cfg) -> None:
         raise UsageError(str(exc)) from None
 
 
+def apply_budget(cfg) -> None:
+    """The budget shrinks some method and curriculum values (e.g. SAC's learning_starts), in place."""
+    with open_dict(cfg):
+        cfg.method = OmegaConf.merge(cfg.method, cfg.budget.method_overrides.get(cfg.method.name, {}))
+        cfg.curriculum = OmegaConf.merge(cfg.curriculum, cfg.budget.curriculum_overrides)
+
+
 def _check_curriculum(cfg) -> None:
     from platform.curriculum import CURRICULUM_ENVS, Curriculum, curriculum_enabled
 
@@ -175,7 +182,7 @@ def _check_curriculum(cfg) -> None:
         raise UsageError(f"the curriculum needs {' or '.join(CURRICULUM_ENVS)}, not {cfg.env.id}; "
                          "set curriculum.enabled=false or pick env=complex_peg_hole")
     try:
-        Curriculum(OmegaConf.merge(cfg.curriculum, cfg.budget.get("curriculum_overrides") or {}), seed=0)
+        Curriculum(cfg.curriculum, seed=0)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
 
@@ -201,6 +208,7 @@ def preflight(argv: list[str]) -> list[str]:
     for job in jobs:
         _check_group_choices(job)
         cfg = compose(job)
+        apply_budget(cfg)
         if not isinstance(cfg.seed, int) or cfg.seed < 0:
             raise UsageError(f"seed must be a non-negative integer, got {cfg.seed!r}")
         if cfg.checkpoint.resume:

@@ -102,8 +102,12 @@ class Curriculum:
         self.evaluations: deque = deque(maxlen=cfg.window)         # K
         self.block: list[float] = []                               # the evaluation being filled
         self.bucket_outcomes = [deque(maxlen=cfg.episodes_per_evaluation) for _ in BUCKETS]
-        self.promotions: list[tuple[int, int]] = []                # (env step, new stage)
         self.history: list[dict] = []                              # the metrics of every episode, for the timeline
+
+    @property
+    def promotions(self) -> list[tuple[int, int]]:
+        """(env step, new stage) of every promotion so far."""
+        return [(h["step"], h["curriculum/promotion"]) for h in self.history if "curriculum/promotion" in h]
 
     def weights(self, step: int) -> np.ndarray:
         """Bucket sampling weights at `step` (eq. 7)."""
@@ -164,13 +168,12 @@ class Curriculum:
         self.stage_start = step
         self.evaluations.clear()
         self.block = []
-        self.promotions.append((step, self.stage + 1))
 
     def state_dict(self) -> dict:
         return {"rng": self.rng.bit_generator.state, "stage": self.stage, "stage_start": self.stage_start,
                 "weights_from": self.weights_from, "weights_to": self.weights_to,
                 "evaluations": list(self.evaluations), "block": list(self.block),
-                "bucket_outcomes": [list(d) for d in self.bucket_outcomes], "promotions": list(self.promotions),
+                "bucket_outcomes": [list(d) for d in self.bucket_outcomes],
                 "history": list(self.history),
                 "pool": {k: list(v) for k, v in self.pool.tracked.items()}}
 
@@ -181,7 +184,6 @@ class Curriculum:
         self.evaluations = deque(state["evaluations"], maxlen=self.cfg.window)
         self.block = list(state["block"])
         self.bucket_outcomes = [deque(o, maxlen=self.cfg.episodes_per_evaluation) for o in state["bucket_outcomes"]]
-        self.promotions = [tuple(p) for p in state["promotions"]]
         self.history = list(state["history"])
         self.pool.tracked = {tuple(k): deque(v, maxlen=self.pool.attempts) for k, v in state["pool"].items()}
 

@@ -13,7 +13,7 @@ import sys
 import hydra
 from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
-from omegaconf import DictConfig, OmegaConf, open_dict
+from omegaconf import DictConfig, OmegaConf
 
 from platform import cli, tracking
 from platform.loop import train
@@ -32,9 +32,7 @@ def main(cfg: DictConfig) -> float:
         import torch
 
         torch.set_num_threads(cfg.torch_threads)
-    with open_dict(cfg):  # the budget shrinks some method and curriculum values (e.g. SAC's learning_starts)
-        cfg.method = OmegaConf.merge(cfg.method, cfg.budget.method_overrides.get(cfg.method.name, {}))
-        cfg.curriculum = OmegaConf.merge(cfg.curriculum, cfg.budget.get("curriculum_overrides") or {})
+    cli.apply_budget(cfg)
     resolved = OmegaConf.to_container(cfg, resolve=True)
     multirun = hydra_cfg.mode == RunMode.MULTIRUN
     tags = {

@@ -158,6 +158,11 @@ def mlp(in_dim: int, hidden: list[int], out_dim: int, out_act: nn.Module | None 
     return MLP(layers, members)
 
 
+def maybe_compile(fn, mode: str | None):
+    """``fn`` itself when ``mode`` is None, else ``torch.compile(fn, mode=mode)`` (the GPU path)."""
+    return fn if mode is None else torch.compile(fn, mode=mode)
+
+
 def soft_update(target: nn.Module, source: nn.Module, tau: float) -> None:
     """target <- (1 - tau) target + tau source, in place (the EMA of target networks)."""
     with torch.no_grad():

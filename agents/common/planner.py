@@ -10,6 +10,8 @@ from dataclasses import dataclass
 
 import torch
 
+from agents.common.nets import maybe_compile
+
 
 @dataclass
 class MPPIConfig:
@@ -33,7 +35,7 @@ class MPPI:
         self.cfg, self.action_dim, self.discount = cfg, action_dim, discount
         self.generator = generator
         self.previous_mean: dict[str, torch.Tensor | None] = {}  # per stream (training, evaluation)
-        self._search = self.search if compile_mode is None else torch.compile(self.search, mode=compile_mode)
+        self._search = maybe_compile(self.search, compile_mode)
 
     def reset(self, stream: str) -> None:
         """A new episode in `stream`: no warm start from the last one."""
