@@ -30,6 +30,20 @@ class _Spaces(gym.Env):
         raise RuntimeError("stepped by the platform loop, not by stable-baselines3")
 
 
+def _replay_state(buffer: ReplayBuffer) -> dict:
+    """Only the filled rows: SB3 preallocates all buffer_size of them (1M rows of zeros by default).
+    Like a module's state_dict it references the live arrays: save it before stepping on."""
+    n = buffer.buffer_size if buffer.full else buffer.pos
+    rows = {k: v[:n] for k, v in vars(buffer).items() if isinstance(v, np.ndarray)}
+    return {"rows": rows, "pos": buffer.pos, "full": buffer.full}
+
+
+def _load_replay(buffer: ReplayBuffer, state: dict) -> None:
+    for name, rows in state["rows"].items():
+        getattr(buffer, name)[: len(rows)] = rows
+    buffer.pos, buffer.full = state["pos"], state["full"]
+
+
 class StagedSB3Replay:
     """SAC's replay under the curriculum: one SB3 buffer per stage, batches mixed by eq. (6)."""
 
@@ -52,6 +66,18 @@ class StagedSB3Replay:
         self.last_counts = mixture_counts(self.rng, batch_size, self.stage, self.mix, available)
         parts = [self.buffers[i].sample(int(n), env) for i, n in enumerate(self.last_counts) if n]
         return ReplayBufferSamples(*(None if field[0] is None else torch.cat(field) for field in zip(*parts)))
+
+    def state_dict(self) -> dict:
+        return {"stage": self.stage, "rng": self.rng.bit_generator.state,
+                "buffers": [_replay_state(b) for b in self.buffers]}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.stage, self.rng.bit_generator.state = state["stage"], state["rng"]
+        for buffer, buffer_state in zip(self.buffers, state["buffers"]):
+            _load_replay(buffer, buffer_state)
+
+
+COUNTERS = ("num_timesteps", "_n_updates", "_current_progress_remaining")  # SB3's, kept by checkpoints
 
 
 class SB3Agent:
@@ -141,3 +167,65 @@ class SB3Agent:
                    if isinstance(v, (int, float, np.floating))}
         self.model.logger.dump()  # clears SB3's accumulated values
         return metrics
+
+    # Checkpoints: everything the continuation depends on, so that a resumed run takes the same
+    # actions and makes the same updates as the one that was stopped.
+    def _optimizers(self) -> dict:
+        if self.name == "ppo":
+            return {"policy": self.model.policy.optimizer}
+        optimizers = {"actor": self.model.actor.optimizer, "critic": self.model.critic.optimizer}
+        if self.model.ent_coef_optimizer is not None:  # ent_coef: auto
+            optimizers["ent_coef"] = self.model.ent_coef_optimizer
+        return optimizers
+
+    def state_dict(self) -> dict:
+        model = self.model
+        state = {"policy": model.policy.state_dict(),  # SAC: actor, critics, target critics; PPO: policy and value
+                 "optimizers": {k: o.state_dict() for k, o in self._optimizers().items()},
+                 "steps": self.steps,  # when SAC's random actions and updates start
+                 # train() reads the progress for its schedules (learning rate, PPO's clip range)
+                 "counters": {k: getattr(model, k) for k in COUNTERS},
+                 # SB3 samples batches and PPO's minibatch order with numpy's global RNG, actions with
+                 # torch's, and SAC's learning_starts actions with the action space's own
+                 "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state(),
+                         "action_space": model.action_space.np_random.bit_generator.state}}
+        if model.device.type == "cuda":  # Gaussian samples of tensors on the GPU come from its generator
+            state["rng"]["cuda"] = torch.cuda.get_rng_state(model.device)
+        if self.name == "sac":
+            replay = model.replay_buffer
+            state["replay"] = replay.state_dict() if isinstance(replay, StagedSB3Replay) else _replay_state(replay)
+            state["log_ent_coef"] = model.log_ent_coef  # a tensor outside the policy; None for a fixed ent_coef
+        else:  # the rollout collected so far (n_steps rows); _pending is consumed within each step
+            rollout = model.rollout_buffer
+            state["rollout"] = {k: v for k, v in vars(rollout).items() if isinstance(v, np.ndarray)} | {
+                "pos": rollout.pos, "full": rollout.full, "generator_ready": rollout.generator_ready}
+            state["episode_start"] = self._episode_start
+        return state
+
+    def load_state_dict(self, state: dict) -> None:
+        model = self.model
+        model.policy.load_state_dict(state["policy"])  # in place: the optimizers keep their parameters
+        for name, optimizer in self._optimizers().items():
+            optimizer.load_state_dict(state["optimizers"][name])
+        self.steps = state["steps"]
+        for name, value in state["counters"].items():
+            setattr(model, name, value)
+        torch.set_rng_state(state["rng"]["torch"])
+        np.random.set_state(state["rng"]["numpy"])
+        model.action_space.np_random.bit_generator.state = state["rng"]["action_space"]
+        if "cuda" in state["rng"] and model.device.type == "cuda":
+            torch.cuda.set_rng_state(state["rng"]["cuda"], model.device)
+        if self.name == "sac":
+            replay = model.replay_buffer
+            if isinstance(replay, StagedSB3Replay):
+                replay.load_state_dict(state["replay"])
+            else:
+                _load_replay(replay, state["replay"])
+            if state["log_ent_coef"] is not None:
+                with torch.no_grad():  # in place: the entropy optimizer holds this very tensor
+                    model.log_ent_coef.copy_(state["log_ent_coef"])
+        else:
+            rollout = model.rollout_buffer
+            for name, value in state["rollout"].items():
+                setattr(rollout, name, value.copy() if isinstance(value, np.ndarray) else value)
+            self._episode_start = state["episode_start"]

@@ -6,16 +6,20 @@ defaults:
   - ablation: none
   - budget: smoke
   - tracking: embedded
-  - override hydra/launcher: local
+  - override hydra/launcher: local   # where jobs run: local | parallel | slurm
   - _self_
 
 seed: 0
-device: cpu                # torch device for the agent: cpu | cuda
-torch_threads: null        # null keeps torch's default; set 1 when many jobs share a machine
-checkpoint:                # world-model agents: networks, optimizers, replay buffer, RNG states
-  every: 0                 # env steps between checkpoints; 0: only at the end of training
+device: auto               # torch device for the agent: auto (cuda when the job has a GPU) | cpu | cuda
+torch_threads: null        # null: torch's default, or cores // launch.max_parallel with hydra/launcher=parallel
+resume: auto               # auto: skip jobs whose run finished, continue unfinished ones in the same run; never
+checkpoint:                # every method: networks, optimizers, replay buffer, RNG states, the loop's step
+  every: ${budget.eval_every}   # env steps between checkpoints (also on SIGTERM/SIGUSR2 and at the end); 0: only those
   path: ${hydra:runtime.output_dir}/checkpoint.pt
-  resume: null             # a checkpoint.pt to continue from (its step onwards, same method)
+  resume: null             # another run's checkpoint.pt to start a NEW run from (e.g. with a longer budget)
+launch:
+  max_parallel: null       # jobs at once: hydra/launcher=parallel: null = cores // torch_threads; slurm: array limit
+  max_jobs: 500            # a sweep of more jobs stops in the preflight (a typo guard); raise it to launch more
 
 hydra:
   job:
@@ -25,3 +29,5 @@ hydra:
   sweep:
     dir: multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}
     subdir: ${hydra.job.num}_${method.name}_s${seed}
+  sweeper:                 # the parallel launcher runs max_parallel jobs at a time; the others take all at once
+    max_batch_size: ${sweep_batch:${hydra:runtime.choices.hydra/launcher},${launch.max_parallel},${torch_threads}}

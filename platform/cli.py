@@ -151,19 +151,13 @@ def _job_override_lists(overrides: list[str]) -> list[list[str]]:
     return [job for batch in jobs for job in batch]
 
 
-CHECKPOINTING_METHODS = ("cgthwm", "tdmpc2", "tdmpc")
-
-
-def _check_resume(cfg) -> None:
+def _check_checkpoint(path, what: str) -> None:
     from agents.common.checkpoint import CheckpointError, check_readable
 
-    if cfg.method.name not in CHECKPOINTING_METHODS:
-        raise UsageError(f"checkpoint.resume works for {', '.join(CHECKPOINTING_METHODS)}, not "
-                         f"{cfg.method.name}; drop checkpoint.resume")
     try:
-        check_readable(cfg.checkpoint.resume)
+        check_readable(path)
     except CheckpointError as exc:
-        raise UsageError(str(exc)) from None
+        raise UsageError(f"{what}: {exc}") from None
 
 
 def apply_budget(cfg) -> None:
@@ -187,6 +181,69 @@ def _check_curriculum(cfg) -> None:
         raise UsageError(str(exc)) from None
 
 
+RESUME_CHOICES = ("auto", "never")
+
+
+def check_job(cfg) -> None:
+    """What one composed job (budget applied) must satisfy; the job itself checks it again at its start."""
+    if not isinstance(cfg.seed, int) or cfg.seed < 0:
+        raise UsageError(f"seed must be a non-negative integer, got {cfg.seed!r}")
+    if cfg.resume not in RESUME_CHOICES:
+        raise UsageError(f"resume={cfg.resume} is not one of {', '.join(RESUME_CHOICES)}; "
+                         "auto continues unfinished runs and skips finished ones, never starts new runs")
+    max_parallel = cfg.launch.max_parallel
+    if max_parallel is not None and (not isinstance(max_parallel, int) or max_parallel < 1):
+        raise UsageError(f"launch.max_parallel={max_parallel} must be an integer of at least 1 "
+                         "(or null: cores // torch_threads)")
+    _check_curriculum(cfg)
+
+
+def _check_launcher(launcher: str) -> None:
+    import shutil
+
+    known = group_options("hydra/launcher")
+    if launcher not in known:
+        raise UsageError(f"unknown hydra/launcher '{launcher}': choose one of {', '.join(known)} "
+                         "(files in conf/hydra/launcher/)")
+    if launcher == "slurm" and shutil.which("sbatch") is None:
+        raise UsageError("hydra/launcher=slurm needs SLURM's sbatch on PATH; run from a cluster login node "
+                         "or pick hydra/launcher=parallel")
+
+
+def _check_sweep_size(n_jobs: int, max_jobs: int) -> None:
+    if n_jobs > max_jobs:
+        raise UsageError(f"this sweep has {n_jobs} jobs, more than launch.max_jobs={max_jobs} (a guard against "
+                         f"a typo launching thousands); check the command or add launch.max_jobs={n_jobs}")
+
+
+def _launcher_choice(overrides: list[str]) -> str:
+    """The hydra/launcher option the command selects (the default is in conf/config.yaml)."""
+    for item in overrides:
+        key, _, value = item.partition("=")
+        if key.lstrip("+~") == "hydra/launcher":
+            return value
+    defaults = OmegaConf.load(CONF_DIR / "config.yaml").defaults
+    return next(d["override hydra/launcher"] for d in defaults if "override hydra/launcher" in d)
+
+
+def _check_resumable(cfg, key: str, runs_by_key: dict) -> str:
+    """With resume=auto: 'finished', 'resume' or 'new' for this job; a run that cannot resume stops here."""
+    from platform import tracking
+
+    if cfg.resume != "auto":
+        return "new"
+    previous = tracking.resumable(runs_by_key.get(key, []))
+    if previous is None:
+        return "new"
+    if previous.info.status == "FINISHED":
+        return "finished"
+    if "checkpoint" in previous.data.tags:
+        _check_checkpoint(previous.data.tags["checkpoint"],
+                          f"run {previous.info.run_id} ({previous.info.run_name}) cannot resume; relaunch "
+                          "with resume=never to start it afresh")
+    return "resume"
+
+
 def preflight(argv: list[str]) -> list[str]:
     """Returns the argv Hydra should see; raises UsageError on a bad command line."""
     from platform import tracking
@@ -196,6 +253,7 @@ def preflight(argv: list[str]) -> list[str]:
     group_selection = [o for o in overrides if o.partition("=")[0].lstrip("+~") in PROJECT_GROUPS
                        and "," not in o]
     _check_group_choices(group_selection)
+    _check_launcher(_launcher_choice(overrides))
     overrides, expanded = expand_ranges(overrides, _int_keys(compose(group_selection)))
     if (expanded or aliased) and not ({"-m", "--multirun"} & set(flags)):
         flags = ["--multirun"] + flags
@@ -204,20 +262,28 @@ def preflight(argv: list[str]) -> list[str]:
         jobs = _job_override_lists(overrides)
     except Exception:  # sweep syntax of another sweeper (e.g. Optuna's interval()): check defaults
         jobs = [[o for o in overrides if "(" not in o]]
-    checked_uris = set()
+    checked_uris, runs_by_experiment, commit = set(), {}, tracking.git_commit()
+    plan = {"new": 0, "resume": 0, "finished": 0}
     for job in jobs:
         _check_group_choices(job)
         cfg = compose(job)
         apply_budget(cfg)
-        if not isinstance(cfg.seed, int) or cfg.seed < 0:
-            raise UsageError(f"seed must be a non-negative integer, got {cfg.seed!r}")
+        if job is jobs[0]:
+            _check_sweep_size(len(jobs), cfg.launch.max_jobs)
+        check_job(cfg)
         if cfg.checkpoint.resume:
-            _check_resume(cfg)
-        _check_curriculum(cfg)
+            _check_checkpoint(cfg.checkpoint.resume, "checkpoint.resume")
         uri = tracking.resolve_uri(cfg.tracking.uri)
         if uri not in checked_uris:
             tracking.check_reachable(uri)
             checked_uris.add(uri)
+        where = (uri, cfg.tracking.experiment)
+        if cfg.resume == "auto" and where not in runs_by_experiment:
+            runs_by_experiment[where] = tracking.find_runs(*where)
+        plan[_check_resumable(cfg, tracking.run_key(cfg, commit), runs_by_experiment.get(where, {}))] += 1
+    if plan["resume"] or plan["finished"]:
+        print(f"preflight: {len(jobs)} jobs: {plan['finished']} already finished (skipped), "
+              f"{plan['resume']} resume their runs, {plan['new']} new", file=sys.stderr)
     return flags + overrides
 
 

@@ -20,13 +20,17 @@ def seed_everything(seed: int) -> None:
     torch.manual_seed(seed)
 
 
-def evaluate(agent, env, n_episodes: int, first_seed: int, trace: list | None = None) -> dict[str, float]:
+def evaluate(agent, env, n_episodes: int, first_seed: int, trace: list | None = None,
+             stop=None) -> dict[str, float] | None:
     """Deterministic episodes from fixed reset seeds, identical in every evaluation of every run.
 
     ``trace``: for agents with haptic attention, gets (episode, attention over the window, |force|
-    of each frame) per step of the first TRACED_EPISODES episodes."""
+    of each frame) per step of the first TRACED_EPISODES episodes. ``stop``: a StopRequest; when
+    it is signalled the evaluation is abandoned and None returned (it is redone on resume)."""
     returns, lengths, success_once, success_at_end = [], [], [], []
     for i in range(n_episodes):
+        if stop is not None and stop.signum is not None:
+            return None
         obs, _ = env.reset(seed=first_seed + i)
         agent.reset(explore=False)
         done, episode_return, length, ever = False, 0.0, 0, False
@@ -54,14 +58,18 @@ def _eta(seconds: float) -> str:
     return f"{hours}:{minutes:02d}:{secs:02d}"
 
 
-def train(cfg: DictConfig, run) -> float:
+def train(cfg: DictConfig, run, stop) -> float:
     """Trains ``cfg.method`` on ``cfg.env`` for ``cfg.budget.total_steps``, logging to ``run``.
 
-    Returns the last evaluation's success rate (the objective for sweeps).
+    Checkpoints every ``cfg.checkpoint.every`` steps and at the end; when ``stop`` (a StopRequest)
+    is signalled, checkpoints at the end of the current step and raises ``Stopped``. A reopened
+    ``run`` continues from the checkpoint it points at. Returns the last evaluation's success rate
+    (the objective for sweeps).
     """
     from agents import make_agent
     from agents.common.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
     from platform.curriculum import Curriculum, curriculum_enabled, reset_options
+    from platform.launch import Stopped
     from platform.tasks import make_env
 
     seed_everything(cfg.seed)
@@ -77,19 +85,35 @@ def train(cfg: DictConfig, run) -> float:
     run.set_tag("curriculum", curriculum is not None)
     if curriculum is not None:
         agent.stage_replay(cfg.curriculum.replay_mix)
-    first_step = 1
-    if cfg.checkpoint.resume:
+    # A reopened run continues from its own checkpoint and keeps writing there; checkpoint.resume
+    # starts a new run from another run's checkpoint.
+    resume_from = run.checkpoint or cfg.checkpoint.resume
+    checkpoint_path = run.checkpoint or cfg.checkpoint.path
+    first_step, eval_due = 1, False
+    if resume_from:
         def same_curriculum(extra: dict) -> None:
             written_with = extra.get("curriculum") is not None
             if written_with != (curriculum is not None):
-                raise CheckpointError(f"{cfg.checkpoint.resume} was written {'with' if written_with else 'without'} "
+                raise CheckpointError(f"{resume_from} was written {'with' if written_with else 'without'} "
                                       f"the curriculum; resume with curriculum.enabled={str(written_with).lower()}")
 
-        extra = load_checkpoint(agent, cfg.checkpoint.resume, same_curriculum)
-        first_step = extra["step"] + 1
+        extra = load_checkpoint(agent, resume_from, same_curriculum)
+        first_step, eval_due = extra["step"] + 1, extra.get("eval_due", False)
         if curriculum is not None:
             curriculum.load_state_dict(extra["curriculum"])
-        log.info("%s resumed from %s at step %d", tag, cfg.checkpoint.resume, first_step - 1)
+        log.info("%s resumed from %s at step %d", tag, resume_from, first_step - 1)
+
+    def checkpoint(step: int, eval_due: bool = False) -> None:
+        """``eval_due``: the evaluation of ``step`` was interrupted; the resumed job runs it first."""
+        save_checkpoint(agent, checkpoint_path, {
+            "step": step, "eval_due": eval_due,
+            "curriculum": None if curriculum is None else curriculum.state_dict()})
+        run.set_tags({"checkpoint": checkpoint_path, "checkpoint_step": step})
+
+    def stop_here(step: int, eval_due: bool = False) -> Stopped:
+        checkpoint(step, eval_due)
+        run.flush()
+        return Stopped(stop.signum, step)
 
     def start_episode(step: int, seed: int | None = None):
         """Resets the training env: to the curriculum's next task, or from the full distribution."""
@@ -101,13 +125,34 @@ def train(cfg: DictConfig, run) -> float:
         options = reset_options(task, cfg.env.id, cfg.curriculum.perturbation_intervals)
         return env.reset(seed=task.seed, options=options)[0], task
 
+    def evaluate_at(step: int) -> dict | None:
+        """Logs the evaluation of ``step`` (and, at the end, the diagnostics); None if it was stopped."""
+        trace = [] if step == budget.total_steps and hasattr(agent, "attention") else None
+        metrics = evaluate(agent, eval_env, budget.eval_episodes, cfg.env.eval_seed, trace, stop)
+        if metrics is None:
+            return None
+        if trace:
+            from platform.report.attention import plot_attention
+
+            run.log_figure(plot_attention(trace), "diagnostics/haptic_attention.png")
+        if curriculum is not None and step == budget.total_steps and curriculum.history:
+            from platform.report.curriculum import plot_timeline
+
+            run.log_figure(plot_timeline(curriculum), "diagnostics/curriculum_timeline.png")
+        run.log_metrics(metrics, step)
+        return metrics
+
     try:
-        obs, task = start_episode(first_step, seed=cfg.seed)
+        eval_metrics = {}
+        if eval_due and evaluate_at(first_step - 1) is None:
+            raise stop_here(first_step - 1, eval_due=True)
+        # A resumed job's first episode gets its own seed, not the run's first one again.
+        obs, task = start_episode(first_step, seed=cfg.seed if first_step == 1 else cfg.seed + first_step)
         episode_return, episode_len, episode_success = 0.0, 0, False
         update_sums, update_count = {}, 0          # per episode, for the loss metrics
         update_seconds, timed_updates = 0.0, 0     # per evaluation interval, for perf/update_ms
         started = interval_start = time.perf_counter()
-        interval_steps, eval_metrics = 0, {}
+        interval_steps = 0
         for step in range(first_step, budget.total_steps + 1):
             # Collect one transition.
             action = agent.act(obs, explore=True)
@@ -148,34 +193,28 @@ def train(cfg: DictConfig, run) -> float:
             # Evaluate on schedule and at the end.
             if step % budget.eval_every == 0 or step == budget.total_steps:
                 train_seconds = time.perf_counter() - interval_start
-                trace = [] if step == budget.total_steps and hasattr(agent, "attention") else None
-                eval_metrics = evaluate(agent, eval_env, budget.eval_episodes, cfg.env.eval_seed, trace)
-                if trace:
-                    from platform.report.attention import plot_attention
-
-                    run.log_figure(plot_attention(trace), "diagnostics/haptic_attention.png")
-                if curriculum is not None and step == budget.total_steps and curriculum.history:
-                    from platform.report.curriculum import plot_timeline
-
-                    run.log_figure(plot_timeline(curriculum), "diagnostics/curriculum_timeline.png")
+                eval_metrics = evaluate_at(step)
+                if eval_metrics is None:
+                    raise stop_here(step, eval_due=True)
                 perf = {"perf/env_steps_per_s": interval_steps / train_seconds,
                         "perf/eval_s": time.perf_counter() - interval_start - train_seconds}
                 if timed_updates:
                     perf["perf/update_ms"] = 1000 * update_seconds / timed_updates
-                run.log_metrics(eval_metrics | perf, step)
-                run.flush()
+                run.log_metrics(perf, step)
                 elapsed = time.perf_counter() - started
+                eta = elapsed / (step - first_step + 1) * (budget.total_steps - step)
+                run.set_tags({"last_step": step, "eta_s": int(eta), "heartbeat": int(time.time())})
+                run.flush()
                 log.info("%s step %d/%d | %.1f steps/s | eval success %.2f return %.1f | ETA %s", tag, step,
                          budget.total_steps, perf["perf/env_steps_per_s"], eval_metrics["eval/success_once"],
-                         eval_metrics["eval/return"], _eta(elapsed / step * (budget.total_steps - step)))
+                         eval_metrics["eval/return"], _eta(eta))
                 interval_start, interval_steps = time.perf_counter(), 0
                 update_seconds, timed_updates = 0.0, 0
 
-            if hasattr(agent, "state_dict") and (
-                    step == budget.total_steps or (cfg.checkpoint.every and step % cfg.checkpoint.every == 0)):
-                save_checkpoint(agent, cfg.checkpoint.path, {
-                    "step": step, "curriculum": None if curriculum is None else curriculum.state_dict()})
-                run.set_tag("checkpoint", cfg.checkpoint.path)
+            if step == budget.total_steps or (cfg.checkpoint.every and step % cfg.checkpoint.every == 0):
+                checkpoint(step)
+            if stop.signum is not None:
+                raise stop_here(step)
         return float(eval_metrics.get("eval/success_once", float("nan")))
     finally:
         env.close()

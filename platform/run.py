@@ -1,12 +1,13 @@
 """Entry point: ``python -m platform.run [-m] [key=value ...]``; one job is one MLflow run.
 
 ``seed=0-4`` (any ``key=A-B`` of integers) expands to a sweep and implies ``-m``.
-Every job of the command is checked before the first one starts.
+Every job of the command is checked before the first one starts. ``hydra/launcher`` picks where
+jobs run (``local``, ``parallel``, ``slurm``); with ``resume=auto`` a job whose run already finished
+is skipped and an unfinished one continues from its last checkpoint, in the same MLflow run.
 """
 from __future__ import annotations
 
 import logging
-import signal
 import socket
 import sys
 
@@ -15,49 +16,73 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
-from platform import cli, tracking
+from platform import cli, launch, tracking
 from platform.loop import train
 
 log = logging.getLogger("platform.run")
+launch.register_resolvers()
 
 
-def _raise_interrupt(signum, frame):
-    raise KeyboardInterrupt(f"signal {signum}")
+def _device(requested: str) -> str:
+    """``auto``: the GPU when the job was given one (e.g. SLURM's gpus_per_node), else the CPU."""
+    if requested != "auto":
+        return requested
+    import torch
+
+    return "cuda" if torch.cuda.is_available() else "cpu"
 
 
 @hydra.main(config_path="../conf", config_name="config")
 def main(cfg: DictConfig) -> float:
     hydra_cfg = HydraConfig.get()
-    if cfg.torch_threads:
-        import torch
+    launcher = hydra_cfg.runtime.choices.get("hydra/launcher", "basic")
+    cli.check_job(cfg)  # a job started without the preflight (a requeued one) is checked too
+    _, threads = launch.parallelism(launcher, cfg.launch.max_parallel, cfg.torch_threads)
+    import torch
 
-        torch.set_num_threads(cfg.torch_threads)
+    if threads:
+        torch.set_num_threads(threads)
     cli.apply_budget(cfg)
+    commit = tracking.git_commit()
+    key = tracking.run_key(cfg, commit)
+    cfg.device = _device(cfg.device)
     resolved = OmegaConf.to_container(cfg, resolve=True)
     multirun = hydra_cfg.mode == RunMode.MULTIRUN
+    task_overrides = list(hydra_cfg.overrides.task)
     tags = {
         "method": cfg.method.name, "env": cfg.env.name, "ablation": cfg.ablation.name, "seed": cfg.seed,
-        "budget": cfg.budget.name, "git_commit": tracking.git_commit(), "host": socket.gethostname(),
-        "launcher": hydra_cfg.runtime.choices.get("hydra/launcher", "basic"),
+        "budget": cfg.budget.name, "git_commit": commit, "host": socket.gethostname(), "launcher": launcher,
         "hydra_job_num": hydra_cfg.job.num if multirun else 0,
         "hydra_sweep_dir": hydra_cfg.sweep.dir if multirun else "",
-        "hydra_output_dir": hydra_cfg.runtime.output_dir,
+        "hydra_output_dir": hydra_cfg.runtime.output_dir, "overrides": " ".join(task_overrides),
+        "total_steps": cfg.budget.total_steps, "device": cfg.device, "torch_threads": torch.get_num_threads(),
+        "job_id": OmegaConf.select(hydra_cfg, "job.id", default=""),  # SLURM's <array>_<task> under submitit
     }
     run_name = f"{cfg.method.name}-{cfg.env.name}-{cfg.ablation.name}-s{cfg.seed}"
     run = tracking.Run(cfg.tracking.uri, cfg.tracking.experiment, run_name, tags,
-                       params=tracking.flatten(resolved), flush_every_s=cfg.tracking.flush_every_s)
-    run.log_text(OmegaConf.to_yaml(resolved), "config.yaml")
-    run.log_text("\n".join(hydra_cfg.overrides.task) + "\n", "overrides.txt")
-    # SIGTERM (scancel, preemption, a killed sweep) ends the job like Ctrl-C: the run is marked KILLED.
-    signal.signal(signal.SIGTERM, _raise_interrupt)
-    try:
-        success = train(cfg, run)
-    except KeyboardInterrupt:
-        run.finish("KILLED")
-        raise
-    except BaseException:
-        run.finish("FAILED")
-        raise
+                       params=tracking.flatten(resolved), key=key, resume=cfg.resume == "auto",
+                       flush_every_s=cfg.tracking.flush_every_s)
+    if run.finished:
+        log.info("run %s (key %s) already finished; skipped (resume=never starts a new one)", run.run_id, key)
+        return float(run.client.get_run(run.run_id).data.metrics.get("eval/success_once", float("nan")))
+    if not run.resumed:
+        run.log_text(OmegaConf.to_yaml(resolved), "config.yaml")
+        run.log_text("\n".join(task_overrides) + "\n", "overrides.txt")
+    with launch.StopRequest() as stop:
+        try:
+            success = train(cfg, run, stop)
+        except launch.Stopped as stopped:
+            run.finish("KILLED")
+            log.info("run %s %s; checkpoint written, it resumes on the next launch", run.run_id, stopped)
+            # Under submitit: requeue the SLURM job and exit, while a repeated signal is still only recorded.
+            stop.chain()
+            raise KeyboardInterrupt(str(stopped)) from None
+        except KeyboardInterrupt:
+            run.finish("KILLED")
+            raise
+        except BaseException as error:
+            run.finish("FAILED", error=f"{type(error).__name__}: {error}".splitlines()[0][:500])
+            raise
     run.finish("FINISHED")
     uri = tracking.resolve_uri(cfg.tracking.uri)
     ui = f"mlflow ui --backend-store-uri {uri}" if uri.startswith("sqlite") else f"open {uri}"

@@ -1,10 +1,18 @@
-"""MLflow, and nothing else in the project talks to it: run identity, batched logging.
+"""MLflow, and nothing else in the project talks to it: run identity, batched logging, resume.
 
 One job is one MLflow run. Metrics are buffered and sent with ``log_batch`` (per-step
 ``log_metric`` over HTTP is ~30x slower); params are the flattened resolved config.
+
+A run is found again by its run key (tag ``run_key``): a hash of everything that decides what it
+computes (the config minus where it logs, checkpoints and launches) and of the code's git commit.
+A resumed job reopens that run. Its metric history stays one series per metric: points at or
+below the step MLflow already holds for that metric are dropped, so the steps between the last
+checkpoint and an interruption are kept once (as first logged) and never logged twice.
 """
 from __future__ import annotations
 
+import hashlib
+import json
 import os
 import socket
 import subprocess
@@ -18,6 +26,10 @@ EMBEDDED_DIR = REPO_ROOT / "mlruns"
 EMBEDDED_URI = f"sqlite:///{EMBEDDED_DIR / 'mlflow.db'}"
 MAX_METRICS_PER_BATCH = 1000  # MLflow's limits for one log_batch call
 MAX_PARAMS_PER_BATCH = 100
+MAX_TAGS_PER_BATCH = 100
+# Config keys that do not change what a job computes: where it logs, checkpoints and launches.
+NOT_IDENTITY = ("tracking", "checkpoint.path", "checkpoint.every", "resume", "launch", "torch_threads", "device")
+UNFINISHED = ("RUNNING", "SCHEDULED", "KILLED", "FAILED")
 
 
 class TrackingUnavailable(Exception):
@@ -53,7 +65,7 @@ def check_reachable(uri: str) -> None:
                               f"sqlite:////abs/path.db, or leave it null for the embedded store")
 
 
-def _client(uri: str):
+def open_client(uri: str):
     """An MlflowClient whose store exists. Creating a sqlite store (MLflow's schema migrations) is
     serialised with a file lock, so jobs started at once on a fresh store do not race."""
     import fcntl
@@ -115,45 +127,141 @@ def _experiment_id(client, name: str, uri: str) -> str:
         return found.experiment_id
 
 
+
+
+def _is_identity(key: str) -> bool:
+    return not any(key == p or key.startswith(p + ".") for p in NOT_IDENTITY)
+
+
+def run_key(cfg, commit: str) -> str:
+    """The run's identity: what it computes (its config, minus NOT_IDENTITY) and the code's commit."""
+    from omegaconf import OmegaConf
+
+    identity = {}
+    for key in flatten(OmegaConf.to_container(cfg, resolve=False)):
+        if _is_identity(key):
+            value = OmegaConf.select(cfg, key)
+            identity[key] = OmegaConf.to_container(value, resolve=True) if OmegaConf.is_config(value) else value
+    text = json.dumps({"config": identity, "commit": commit}, sort_keys=True, default=str)
+    return hashlib.sha1(text.encode()).hexdigest()[:16]
+
+
+def _retrying(call, *args, **kwargs):
+    """Many jobs writing to one sqlite file can still meet 'database is locked' past MLflow's busy
+    timeout; such a write is retried, never dropped."""
+    from mlflow.exceptions import MlflowException
+
+    for attempt in range(8):
+        try:
+            return call(*args, **kwargs)
+        except MlflowException as error:
+            if "locked" not in str(error) or attempt == 7:
+                raise
+            time.sleep(0.5 * 2 ** attempt)
+
+
+def all_runs(client, experiment_id: str, filter_string: str = "") -> list:
+    """Every run of the experiment that matches, newest first (all result pages)."""
+    runs, token = [], None
+    while True:
+        page = client.search_runs([experiment_id], filter_string=filter_string, max_results=1000,
+                                  order_by=["attributes.start_time DESC"], page_token=token)
+        runs += list(page)
+        token = page.token
+        if not token:
+            return runs
+
+
+def find_runs(uri: str, experiment: str) -> dict[str, list]:
+    """run key -> that key's runs in the experiment, newest first (runs without a key are left out)."""
+    client = open_client(resolve_uri(uri))
+    found = client.get_experiment_by_name(experiment)
+    by_key = {}
+    for run in all_runs(client, found.experiment_id, "tags.run_key != ''") if found else []:
+        by_key.setdefault(run.data.tags["run_key"], []).append(run)
+    return by_key
+
+
+def resumable(runs: list):
+    """The run a job with these runs' key continues: the newest one (None if there is none)."""
+    return runs[0] if runs else None
+
+
 class Run:
-    """One MLflow run: ``log_metrics`` buffers, ``flush`` sends, ``finish`` closes."""
+    """One MLflow run: ``log_metrics`` buffers, ``flush`` sends, ``finish`` closes.
+
+    With ``resume``, the newest run of ``key`` is reopened instead of creating one: a finished run is
+    left untouched (``finished`` is True and the job has nothing to do), an unfinished one is set
+    RUNNING again and its ``checkpoint`` tag says where to continue from."""
 
     def __init__(self, uri: str | None, experiment: str, run_name: str, tags: dict, params: dict,
-                 flush_every_s: float = 10.0):
+                 key: str, resume: bool, flush_every_s: float = 10.0):
         self.uri = resolve_uri(uri)
         check_reachable(self.uri)
-        self.client = _client(self.uri)
-        self.run_id = self.client.create_run(_experiment_id(self.client, experiment, self.uri), run_name=run_name,
-                                             tags={k: str(v) for k, v in tags.items()}).info.run_id
-        self._log_params(params)
+        self.client = open_client(self.uri)
+        previous = resumable(find_runs(self.uri, experiment).get(key, [])) if resume else None
+        self.finished = previous is not None and previous.info.status == "FINISHED"
+        self.checkpoint = previous.data.tags.get("checkpoint") if previous is not None else None
+        self._logged_up_to: dict[str, int] = {}
+        tags = {k: str(v) for k, v in tags.items()} | {"run_key": key}
+        if previous is None:
+            self.run_id = _retrying(self.client.create_run, _experiment_id(self.client, experiment, self.uri),
+                                    run_name=run_name, tags=tags | {"attempts": "1"}).info.run_id
+            self._log_params(params)
+        else:
+            self.run_id = previous.info.run_id
+            if not self.finished:  # params stay as first logged (MLflow forbids changing them)
+                attempts = int(previous.data.tags.get("attempts", "1")) + 1
+                self._log_tags(tags | {"attempts": str(attempts), "error": ""})
+                _retrying(self.client.update_run, self.run_id, status="RUNNING")
+                self._logged_up_to = self._last_steps(previous.data.metrics)
         self.flush_every_s = flush_every_s
         self._pending = []
         self._last_flush = time.monotonic()
+
+    def _last_steps(self, metric_names) -> dict[str, int]:
+        return {name: max(m.step for m in _retrying(self.client.get_metric_history, self.run_id, name))
+                for name in metric_names}
+
+    @property
+    def resumed(self) -> bool:
+        return bool(self._logged_up_to) or self.checkpoint is not None
 
     def _log_params(self, params: dict) -> None:
         from mlflow.entities import Param
 
         items = [Param(k, str(v)[:6000]) for k, v in sorted(params.items())]
         for i in range(0, len(items), MAX_PARAMS_PER_BATCH):
-            self.client.log_batch(self.run_id, params=items[i:i + MAX_PARAMS_PER_BATCH])
+            _retrying(self.client.log_batch, self.run_id, params=items[i:i + MAX_PARAMS_PER_BATCH])
+
+    def _log_tags(self, tags: dict) -> None:
+        from mlflow.entities import RunTag
+
+        items = [RunTag(k, str(v)) for k, v in tags.items()]
+        for i in range(0, len(items), MAX_TAGS_PER_BATCH):
+            _retrying(self.client.log_batch, self.run_id, tags=items[i:i + MAX_TAGS_PER_BATCH])
 
     def log_metrics(self, metrics: dict, step: int) -> None:
         from mlflow.entities import Metric
 
         now_ms = int(time.time() * 1000)
-        self._pending += [Metric(k, float(v), now_ms, int(step)) for k, v in metrics.items()]
+        self._pending += [Metric(k, float(v), now_ms, int(step)) for k, v in metrics.items()
+                          if step > self._logged_up_to.get(k, -1)]
         if time.monotonic() - self._last_flush >= self.flush_every_s:
             self.flush()
 
     def flush(self) -> None:
         while self._pending:
             chunk = self._pending[:MAX_METRICS_PER_BATCH]
-            self.client.log_batch(self.run_id, metrics=chunk)
+            _retrying(self.client.log_batch, self.run_id, metrics=chunk)
             del self._pending[:len(chunk)]
         self._last_flush = time.monotonic()
 
+    def set_tags(self, tags: dict) -> None:
+        self._log_tags(tags)
+
     def set_tag(self, key: str, value) -> None:
-        self.client.set_tag(self.run_id, key, str(value))
+        self._log_tags({key: value})
 
     def log_text(self, text: str, artifact_file: str) -> None:
         self.client.log_text(self.run_id, text, artifact_file)
@@ -167,9 +275,12 @@ class Run:
     def log_file(self, path: str | os.PathLike, artifact_path: str | None = None) -> None:
         self.client.log_artifact(self.run_id, str(path), artifact_path)
 
-    def finish(self, status: str = "FINISHED") -> None:
-        """Sends what is buffered, then closes the run; buffered metrics survive a failed job."""
+    def finish(self, status: str = "FINISHED", error: str | None = None) -> None:
+        """Sends what is buffered, then closes the run; buffered metrics survive a failed job.
+        ``error``: a failed job's one-line reason, shown by ``platform.status``."""
         try:
             self.flush()
+            if error:
+                self.set_tag("error", error)
         finally:
-            self.client.set_terminated(self.run_id, status=status)
+            _retrying(self.client.set_terminated, self.run_id, status=status)

@@ -64,7 +64,11 @@ def _all_runs(client):
     (["not_a_key=3"], "+not_a_key=3"),
     (["method=tdmpc2", "checkpoint.resume=/nonexistent/checkpoint.pt"], "does not exist"),
     (["method=tdmpc2", f"checkpoint.resume={__file__}"], "not a readable checkpoint"),
-    (["method=sac", f"checkpoint.resume={__file__}"], "works for cgthwm, tdmpc2, tdmpc, not sac"),
+    (["method=sac", f"checkpoint.resume={__file__}"], "not a readable checkpoint"),
+    (["hydra/launcher=bogus"], "unknown hydra/launcher 'bogus': choose one of local, parallel, slurm"),
+    (["-m", "hydra/launcher=parallel", "launch.max_parallel=0", "seed=0-1"], "launch.max_parallel=0 must be"),
+    (["-m", "seed=0-600"], "601 jobs, more than launch.max_jobs=500"),
+    (["resume=sometimes"], "resume=sometimes is not one of auto, never"),
     (["env=push_cube", "curriculum.enabled=true"], "the curriculum needs ComplexPegHole-v1 or PegInsertionSide-v1"),
     (["curriculum.thresholds=[0.7]"], "curriculum.thresholds needs 2 values"),
     (["curriculum=nonexistent"], "unknown curriculum"),
@@ -80,3 +84,37 @@ def test_bad_input_fails_in_one_line_and_creates_no_run(store_with_one_run, bad,
     after = _all_runs(client)
     assert [r.info.run_id for r in after] == [r.info.run_id for r in before]
     assert client.get_metric_history(before[0].info.run_id, "eval/success_once")[0].value == 0.5
+
+
+def test_the_slurm_launcher_without_sbatch_stops_before_any_job(store_with_one_run):
+    import os
+
+    uri, client = store_with_one_run
+    result = run_platform("-m", "hydra/launcher=slurm", "seed=0-1", f"tracking.uri={uri}", timeout=120,
+                          env=os.environ | {"PATH": "/nonexistent"})  # no sbatch (nor anything else) on PATH
+    assert result.returncode == 2
+    assert result.stderr.strip() == ("error: hydra/launcher=slurm needs SLURM's sbatch on PATH; run from a "
+                                     "cluster login node or pick hydra/launcher=parallel")
+    assert len(_all_runs(client)) == 1
+
+
+def test_an_unfinished_run_with_a_corrupt_checkpoint_stops_before_any_job(store_with_one_run, tmp_path):
+    from platform import tracking
+    from platform.cli import apply_budget, compose
+
+    uri, client = store_with_one_run
+    overrides = ["method=sac", "budget=smoke", f"tracking.uri={uri}"]
+    cfg = compose(overrides)
+    apply_budget(cfg)
+    corrupt = tmp_path / "checkpoint.pt"
+    corrupt.write_bytes(b"not a checkpoint")
+    experiment = client.get_experiment_by_name("peg_insertion_side").experiment_id
+    run = client.create_run(experiment, tags={"run_key": tracking.run_key(cfg, tracking.git_commit()),
+                                              "checkpoint": str(corrupt)})
+    client.set_terminated(run.info.run_id, "KILLED")
+    result = run_platform(*overrides, timeout=120)
+    assert result.returncode == 2
+    (line,) = result.stderr.strip().splitlines()
+    assert line.startswith(f"error: run {run.info.run_id}") and "cannot resume" in line
+    assert "relaunch with resume=never" in line and "not a readable checkpoint" in line
+    assert client.get_run(run.info.run_id).info.status == "KILLED" and len(_all_runs(client)) == 2

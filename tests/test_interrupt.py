@@ -1,6 +1,7 @@
-"""A job killed with SIGTERM (scancel, preemption) ends its run as KILLED, keeping what it logged."""
+"""A job killed with SIGTERM (kill, scancel) checkpoints, and ends its run as KILLED, keeping what it logged."""
 import signal
 import time
+from pathlib import Path
 
 import pytest
 from mlflow.tracking import MlflowClient
@@ -25,3 +26,5 @@ def test_sigterm_marks_the_run_killed_and_keeps_its_metrics(tmp_path):
     (run,) = client.search_runs([client.get_experiment_by_name("peg_insertion_side").experiment_id])
     assert run.info.status == "KILLED"
     assert client.get_metric_history(run.info.run_id, "eval/success_once")[0].step == 50
+    # It stopped at the end of a step after the first evaluation, with a checkpoint of that step.
+    assert int(run.data.tags["checkpoint_step"]) >= 50 and Path(run.data.tags["checkpoint"]).is_file()

@@ -72,7 +72,8 @@ class WorldModelAgent:
         self.buffer.load_state_dict(state["buffer"])
         self.rng.bit_generator.state = state["rng"]
         torch.set_rng_state(state["torch_rng"])
-        self.planner.previous_mean = dict(state["planner"])
+        self.planner.previous_mean = {stream: None if mean is None else mean.to(self.device)
+                                      for stream, mean in state["planner"].items()}
         self.load_extra_state(state["extra"])
 
     def extra_state(self) -> dict:

@@ -39,7 +39,8 @@ def load_checkpoint(agent, path: Path, check_extra=None) -> dict:
     path = Path(path)
     check_readable(path)
     try:
-        saved = torch.load(path, map_location=getattr(agent, "device", "cpu"), weights_only=False)
+        # On the CPU: load_state_dict moves tensors to the modules; RNG states must stay CPU tensors.
+        saved = torch.load(path, map_location="cpu", weights_only=False)
     except Exception as error:  # torch raises many types for damaged files
         raise CheckpointError(f"{path} is not a readable checkpoint ({type(error).__name__}); "
                               "delete it or resume from another file") from None

@@ -1,0 +1,92 @@
+"""Where jobs run: the launcher choices' shared values, and stopping a job cleanly on a signal.
+
+Hydra's launchers do the launching (``conf/hydra/launcher/``): ``local`` runs jobs one after another
+in this process, ``parallel`` runs them as processes on this machine through submitit, ``slurm``
+submits them to SLURM through submitit. This module only derives how many run at once and how many
+threads each gets, and turns SIGTERM / SIGUSR2 (preemption, a time limit, ``scancel``) into a
+checkpoint at the next step boundary.
+"""
+from __future__ import annotations
+
+import os
+import signal
+
+from omegaconf import OmegaConf
+
+PARALLEL_LAUNCHERS = ("parallel",)     # jobs share this machine's cores
+STOP_SIGNALS = (signal.SIGTERM, signal.SIGUSR2)
+
+
+def cores() -> int:
+    """The cores this process may use (a SLURM allocation or a cgroup may give fewer than the machine)."""
+    return len(os.sched_getaffinity(0))
+
+
+def parallelism(launcher: str, max_parallel: int | None, torch_threads: int | None) -> tuple[int | None, int | None]:
+    """(jobs at once, torch threads per job). On a shared machine, null values split the cores:
+    max_parallel = cores // torch_threads, torch_threads = cores // max_parallel. Elsewhere both stay
+    as given (null: torch's default threads; SLURM's own array limit)."""
+    if launcher not in PARALLEL_LAUNCHERS:
+        return max_parallel, torch_threads
+    if max_parallel is None:
+        max_parallel = max(1, cores() // (torch_threads or 1))
+    if torch_threads is None:
+        torch_threads = max(1, cores() // max_parallel)
+    return max_parallel, torch_threads
+
+
+def _sweep_batch(launcher: str, max_parallel, torch_threads):
+    """Hydra's sweeper launches this many jobs at a time; null: all at once (the launcher queues)."""
+    return parallelism(launcher, max_parallel, torch_threads)[0] if launcher in PARALLEL_LAUNCHERS else None
+
+
+REPO_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def register_resolvers() -> None:
+    """``${sweep_batch:...}`` (conf/config.yaml), ``${if_null:value,default}`` and ``${repo_root:}``
+    (conf/hydra/launcher/slurm.yaml)."""
+    if not OmegaConf.has_resolver("sweep_batch"):
+        OmegaConf.register_resolver("sweep_batch", _sweep_batch)
+        OmegaConf.register_resolver("if_null", lambda value, default: default if value is None else value)
+        OmegaConf.register_resolver("repo_root", lambda: REPO_ROOT)
+
+
+class StopRequest:
+    """Records SIGUSR2 and SIGTERM instead of raising mid-step: the loop checks ``signum`` at step
+    boundaries, writes a checkpoint and stops. ``chain()`` then hands the signal to the handler that
+    was there before: submitit's SIGUSR2 handler requeues the SLURM job and exits. Where submitit
+    already handles SIGTERM (it ignores SLURM's SIGTERM and waits for SIGUSR2), SIGTERM is left to it."""
+
+    def __init__(self):
+        self.signum: int | None = None
+        self._previous = {}
+
+    def __enter__(self) -> StopRequest:
+        for signum in STOP_SIGNALS:
+            if signum == signal.SIGTERM and callable(signal.getsignal(signum)):
+                continue
+            self._previous[signum] = signal.signal(signum, self._record)
+        return self
+
+    def _record(self, signum, frame) -> None:
+        if self.signum is None:
+            self.signum = signum
+
+    def __exit__(self, *exc) -> None:
+        for signum, handler in self._previous.items():
+            signal.signal(signum, handler)
+
+    def chain(self) -> None:
+        """Passes the recorded signal on to the previous handler, if that was a Python function."""
+        handler = self._previous.get(self.signum)
+        if callable(handler):
+            handler(self.signum, None)
+
+
+class Stopped(Exception):
+    """The job stopped on a signal after writing its checkpoint; the run is resumable."""
+
+    def __init__(self, signum: int, step: int):
+        super().__init__(f"stopped by {signal.Signals(signum).name} at step {step}")
+        self.signum, self.step = signum, step
