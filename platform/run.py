@@ -36,13 +36,13 @@ def _device(requested: str) -> str:
 def main(cfg: DictConfig) -> float:
     hydra_cfg = HydraConfig.get()
     launcher = hydra_cfg.runtime.choices.get("hydra/launcher", "basic")
+    cli.apply_budget(cfg)
     cli.check_job(cfg)  # a job started without the preflight (a requeued one) is checked too
     _, threads = launch.parallelism(launcher, cfg.launch.max_parallel, cfg.torch_threads)
     import torch
 
     if threads:
         torch.set_num_threads(threads)
-    cli.apply_budget(cfg)
     commit = tracking.git_commit()
     key = tracking.run_key(cfg, commit)
     cfg.device = _device(cfg.device)
