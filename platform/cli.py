@@ -262,8 +262,7 @@ def preflight(argv: list[str]) -> list[str]:
         jobs = _job_override_lists(overrides)
     except Exception:  # sweep syntax of another sweeper (e.g. Optuna's interval()): check defaults
         jobs = [[o for o in overrides if "(" not in o]]
-    checked_uris, runs_by_experiment, commit = set(), {}, tracking.git_commit()
-    plan = {"new": 0, "resume": 0, "finished": 0}
+    checked_uris, configs = set(), []
     for job in jobs:
         _check_group_choices(job)
         cfg = compose(job)
@@ -277,7 +276,12 @@ def preflight(argv: list[str]) -> list[str]:
         if uri not in checked_uris:
             tracking.check_reachable(uri)
             checked_uris.add(uri)
-        where = (uri, cfg.tracking.experiment)
+        configs.append(cfg)
+    # Every job is valid: now look up which have runs to skip or continue.
+    runs_by_experiment, commit = {}, tracking.git_commit()
+    plan = {"new": 0, "resume": 0, "finished": 0}
+    for cfg in configs:
+        where = (tracking.resolve_uri(cfg.tracking.uri), cfg.tracking.experiment)
         if cfg.resume == "auto" and where not in runs_by_experiment:
             runs_by_experiment[where] = tracking.find_runs(*where)
         plan[_check_resumable(cfg, tracking.run_key(cfg, commit), runs_by_experiment.get(where, {}))] += 1

@@ -65,7 +65,7 @@ def main(cfg: DictConfig) -> float:
     if run.finished:
         log.info("run %s (key %s) already finished; skipped (resume=never starts a new one)", run.run_id, key)
         return float(run.client.get_run(run.run_id).data.metrics.get("eval/success_once", float("nan")))
-    if not run.resumed:
+    if not run.reopened:
         run.log_text(OmegaConf.to_yaml(resolved), "config.yaml")
         run.log_text("\n".join(task_overrides) + "\n", "overrides.txt")
     with launch.StopRequest() as stop:

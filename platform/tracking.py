@@ -201,6 +201,7 @@ class Run:
         self.client = open_client(self.uri)
         previous = resumable(find_runs(self.uri, experiment).get(key, [])) if resume else None
         self.finished = previous is not None and previous.info.status == "FINISHED"
+        self.reopened = previous is not None and not self.finished
         self.checkpoint = previous.data.tags.get("checkpoint") if previous is not None else None
         self._logged_up_to: dict[str, int] = {}
         tags = {k: str(v) for k, v in tags.items()} | {"run_key": key}
@@ -210,7 +211,7 @@ class Run:
             self._log_params(params)
         else:
             self.run_id = previous.info.run_id
-            if not self.finished:  # params stay as first logged (MLflow forbids changing them)
+            if self.reopened:  # params stay as first logged (MLflow forbids changing them)
                 attempts = int(previous.data.tags.get("attempts", "1")) + 1
                 self._log_tags(tags | {"attempts": str(attempts), "error": ""})
                 _retrying(self.client.update_run, self.run_id, status="RUNNING")
@@ -222,10 +223,6 @@ class Run:
     def _last_steps(self, metric_names) -> dict[str, int]:
         return {name: max(m.step for m in _retrying(self.client.get_metric_history, self.run_id, name))
                 for name in metric_names}
-
-    @property
-    def resumed(self) -> bool:
-        return bool(self._logged_up_to) or self.checkpoint is not None
 
     def _log_params(self, params: dict) -> None:
         from mlflow.entities import Param

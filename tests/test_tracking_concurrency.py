@@ -15,8 +15,8 @@ WRITER = """
 import sys
 from platform import tracking
 uri, job = sys.argv[1], int(sys.argv[2])
-run = tracking.Run(uri, "concurrency", f"job{job}", {"job": job}, {"job": job}, key=f"k{job}", resume=False,
-                   flush_every_s=0)
+run = tracking.Run(uri, "concurrency", f"job{job}", {"job": job, "method": "writer", "seed": job}, {"job": job},
+                   key=f"k{job}", resume=False, flush_every_s=0)
 for step in range(1, %d + 1):
     run.log_metrics({key: step * 10 + job for key in %r}, step)
 run.finish()
@@ -53,3 +53,9 @@ def test_eight_jobs_into_one_server_lose_no_point(tmp_path):
     with mlflow_server(tmp_path) as uri:
         _log_concurrently(uri)
         _assert_every_point_arrived(uri)
+        # platform.status reads the same matrix through the server.
+        status = subprocess.run([sys.executable, "-m", "platform.status", "--tracking-uri", uri], cwd=ROOT,
+                                capture_output=True, text=True, timeout=120)
+        assert status.returncode == 0, status.stderr
+        assert status.stdout.splitlines()[0] == "experiment concurrency: 8 finished"
+        assert "writer / none" in status.stdout
