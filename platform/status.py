@@ -53,6 +53,9 @@ class Cell:
         return " ".join(parts)
 
 
+MATRIX_KEYS = {"method", "ablation", "seed"}  # rows are method / ablation, columns seeds
+
+
 def _duration(seconds: int) -> str:
     hours, rest = divmod(max(0, seconds), 3600)
     return f"{hours}:{rest // 60:02d}:{rest % 60:02d}"
@@ -98,6 +101,8 @@ def sweep_cells(sweep_dir: Path, uri: str | None) -> list[Cell]:
         raise SystemExit(f"error: {declared} not found; pass the sweep directory Hydra printed "
                          "(multirun/<date>/<time>)")
     task_overrides = list(OmegaConf.load(declared).hydra.overrides.task)
+    # Keys the sweep varies besides the matrix's own axes: each value gets a row of its own.
+    swept = {o.partition("=")[0] for o in task_overrides if "," in o.partition("=")[2]} - MATRIX_KEYS
     cells, runs_by_experiment = [], {}
     for job in _job_override_lists(task_overrides):
         cfg = compose(job)
@@ -111,7 +116,7 @@ def sweep_cells(sweep_dir: Path, uri: str | None) -> list[Cell]:
                 newest.setdefault(tuple(sorted(run.data.tags.get("overrides", "").split())), run)
             runs_by_experiment[where] = newest
         run = runs_by_experiment[where].get(tuple(sorted(job)))
-        row = f"{cfg.method.name} / {cfg.ablation.name}"
+        row = " ".join([f"{cfg.method.name} / {cfg.ablation.name}"] + [o for o in job if o.partition("=")[0] in swept])
         cells.append(Cell(cfg.tracking.experiment, row, str(cfg.seed), job, run))
     return cells
 

@@ -9,9 +9,10 @@ from platform.cli import _job_override_lists
 from tests.helpers import ROOT, sqlite_uri
 
 
-def _job(uri, method, seed, status, metrics=(), tags=None):
+def _job(uri, method, seed, status, metrics=(), tags=None, extra=()):
     # As Hydra hands a job its overrides (and the platform tags the run with them): ':' escaped.
-    (overrides,) = _job_override_lists([f"method={method}", f"seed={seed}", "budget=smoke", f"tracking.uri={uri}"])
+    (overrides,) = _job_override_lists([f"method={method}", f"seed={seed}", "budget=smoke", *extra,
+                                        f"tracking.uri={uri}"])
     run = tracking.Run(uri, "peg_insertion_side", f"{method}-s{seed}",
                        {"method": method, "seed": seed, "ablation": "none", "total_steps": 300,
                         "overrides": " ".join(overrides)} | (tags or {}),
@@ -63,15 +64,22 @@ def test_a_sweep_directory_declares_the_jobs_even_those_that_never_started(tmp_p
     uri = sqlite_uri(tmp_path / "mlflow.db")
     sweep = tmp_path / "multirun"
     sweep.mkdir()
-    (sweep / "multirun.yaml").write_text(yaml.safe_dump(
-        {"hydra": {"overrides": {"task": ["method=sac,ppo", "seed=0,1", "budget=smoke", f"tracking.uri={uri}"]}}}))
-    _job(uri, "sac", 0, "FINISHED", [(300, 0.5)])
-    _job(uri, "ppo", 1, "FINISHED", [(300, 0.5)])
-    _job(uri, "ppo", 3, "FINISHED", [(300, 0.5)])  # another sweep's job: not in this matrix
+    (sweep / "multirun.yaml").write_text(yaml.safe_dump({"hydra": {"overrides": {"task": [
+        "method=sac,ppo", "seed=0,1", "budget=smoke", "budget.eval_every=150,300", f"tracking.uri={uri}"]}}}))
+    _job(uri, "sac", 0, "FINISHED", [(300, 0.5)], extra=["budget.eval_every=150"])
+    _job(uri, "ppo", 1, "FAILED", tags={"error": "RuntimeError: boom"}, extra=["budget.eval_every=300"])
+    _job(uri, "ppo", 3, "FINISHED", [(300, 0.5)], extra=["budget.eval_every=300"])  # another sweep's job
 
     table = _status("--sweep", str(sweep))
-    assert table.splitlines()[0] == "experiment peg_insertion_side: 2 finished, 2 missing"
+    lines = table.splitlines()
+    assert lines[0] == "experiment peg_insertion_side: 1 finished, 1 failed, 6 missing"
     assert "seed 3" not in table
-    assert sorted(_status("--sweep", str(sweep), "--missing").splitlines()) == [
-        f"method=ppo seed=0 budget=smoke tracking.uri={escaped(uri)}",
-        f"method=sac seed=1 budget=smoke tracking.uri={escaped(uri)}"]
+    # The swept key besides method, ablation and seed gives each of its values a row.
+    rows = [line.split("  ")[1].strip() for line in lines[2:6]]
+    assert rows == ["sac / none budget.eval_every=150", "sac / none budget.eval_every=300",
+                    "ppo / none budget.eval_every=150", "ppo / none budget.eval_every=300"]
+    assert lines[2].split()[-3:] == ["finished", "0.50", "missing"]
+    assert lines[5].split()[-2:] == ["missing", "failed"]
+    relaunch = _status("--sweep", str(sweep), "--missing").splitlines()
+    assert len(relaunch) == 7
+    assert f"method=ppo seed=1 budget=smoke budget.eval_every=300 tracking.uri={escaped(uri)}" in relaunch
