@@ -6,6 +6,16 @@ from agents.base import Agent
 AGENTS = ("cgthwm", "sac", "ppo", "tdmpc2", "tdmpc")
 
 
+def resolved_params(name: str, params: dict) -> dict:
+    """The hyperparameters agent ``name`` will use: values it derives where ``params`` leave them
+    null (TD-MPC2 and CG-THWM: model widths, discount, seed steps) filled in, so that they are logged."""
+    if name in ("tdmpc2", "cgthwm"):
+        from agents.tdmpc2 import resolved_params as tdmpc2_params
+
+        return tdmpc2_params(params)
+    return dict(params)
+
+
 def make_agent(name: str, obs_space, action_space, params: dict, seed: int, device: str = "cpu") -> Agent:
     """Builds the agent ``name`` from its hyperparameters ``params`` (a plain dict)."""
     if name in ("sac", "ppo"):

@@ -26,3 +26,17 @@ class Agent(Protocol):
 
     def set_replay_stage(self, stage: int) -> None:
         """New transitions belong to curriculum stage ``stage`` (0-based)."""
+
+    def state_dict(self) -> dict:
+        """Everything the continuation depends on (networks, optimizers, replay, RNG states), for
+        checkpoints: an agent loaded from it acts and learns exactly as this one would."""
+
+    def load_state_dict(self, state: dict) -> None:
+        """Restores what ``state_dict`` returned, in place."""
+
+    @property
+    def parameter_count(self) -> int:
+        """Trainable parameters of the networks that act and learn (logged as a tag)."""
+
+    def attention(self, obs: dict) -> np.ndarray | None:
+        """The haptic attention over the window for one observation; None for agents without it."""

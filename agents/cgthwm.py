@@ -22,7 +22,7 @@ import torch.nn as nn
 
 from agents.common.math import symlog
 from agents.common.nets import LayerNorm, Linear, Mish, SimNorm, mlp
-from agents.tdmpc2 import TDMPC2Agent, with_model_size
+from agents.tdmpc2 import TDMPC2Agent, resolved_params
 
 WRENCH = 6
 
@@ -68,7 +68,7 @@ class FusedEncoder(nn.Module):
 
 class CGTHWMAgent(TDMPC2Agent):
     def __init__(self, obs_space, action_space, params: dict, seed: int, device: str = "cpu"):
-        cfg = with_model_size(params)
+        cfg = resolved_params(params)
         encoder = None
         if "haptics" in obs_space.spaces:  # otherwise: the haptic ablation, TD-MPC2's own encoder
             window = int(obs_space["haptics"].shape[0])

@@ -110,6 +110,13 @@ class SB3Agent:
     def reset(self, explore: bool) -> None:
         pass  # SAC and PPO keep no per-episode state
 
+    @property
+    def parameter_count(self) -> int:
+        return sum(p.numel() for p in self.model.policy.parameters() if p.requires_grad)
+
+    def attention(self, obs: dict) -> None:
+        return None
+
     def stage_replay(self, mix) -> None:
         if self.name == "sac":  # PPO is on-policy: nothing is replayed
             self.model.replay_buffer = StagedSB3Replay(self.model.replay_buffer, mix, self.model.seed or 0)

@@ -31,17 +31,22 @@ MODEL_SIZES = {
 }
 
 
-def with_model_size(params: dict) -> dict:
-    """The params with the widths that are null filled in from MODEL_SIZES[model_size]."""
-    cfg = dict(params)
-    cfg.update({k: v for k, v in MODEL_SIZES[cfg["model_size"]].items() if cfg.get(k) is None})
-    return cfg
-
-
 def heuristic_discount(episode_length: int, low: float = 0.95, high: float = 0.995) -> float:
     """TD-MPC2's discount from the episode length: (L/5 - 1) / (L/5), clipped to [low, high]."""
     frac = episode_length / 5
     return float(np.clip((frac - 1) / frac, low, high))
+
+
+def resolved_params(params: dict) -> dict:
+    """The values the agent uses where the config leaves them null: the widths from
+    MODEL_SIZES[model_size], the discount and seed_steps from the episode length."""
+    cfg = dict(params)
+    cfg.update({k: v for k, v in MODEL_SIZES[cfg["model_size"]].items() if cfg.get(k) is None})
+    if cfg["discount"] is None:
+        cfg["discount"] = heuristic_discount(cfg["episode_length"], cfg["discount_min"], cfg["discount_max"])
+    if cfg["seed_steps"] is None:
+        cfg["seed_steps"] = max(1000, 5 * cfg["episode_length"])
+    return cfg
 
 
 class RunningScale:
@@ -112,15 +117,13 @@ class WorldModel(nn.Module):
 class TDMPC2Agent(WorldModelAgent):
     def __init__(self, obs_space, action_space, params: dict, seed: int, device: str = "cpu",
                  encoder: nn.Module | None = None):
-        cfg = with_model_size(params)
+        cfg = resolved_params(params)
         self.cfg, self.device = cfg, torch.device(device)
         self.shapes = obs_shapes(obs_space)
         obs_dim = sum(int(np.prod(s)) for s in self.shapes.values())
         self.action_dim = int(action_space.shape[0])
         self.horizon = cfg["horizon"]
-        self.discount = heuristic_discount(cfg["episode_length"], cfg["discount_min"], cfg["discount_max"]) \
-            if cfg["discount"] is None else cfg["discount"]
-        self.seed_steps = max(1000, 5 * cfg["episode_length"]) if cfg["seed_steps"] is None else cfg["seed_steps"]
+        self.discount, self.seed_steps = cfg["discount"], cfg["seed_steps"]
         torch.manual_seed(seed)
         self.model = WorldModel(obs_dim, self.action_dim, cfg, encoder).to(self.device).eval()  # train() only in learn
         encoder = list(self.model._encoder.parameters())

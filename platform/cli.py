@@ -160,10 +160,20 @@ def _check_checkpoint(path, what: str) -> None:
         raise UsageError(f"{what}: {exc}") from None
 
 
+def method_lineage(name: str) -> list[str]:
+    """The method and the methods its config builds on (its defaults list), the base first:
+    cgthwm -> ["tdmpc2", "cgthwm"]."""
+    defaults = OmegaConf.load(CONF_DIR / "method" / f"{name}.yaml").get("defaults", [])
+    bases = [d for d in defaults if isinstance(d, str) and d != "_self_"]
+    return [m for base in bases for m in method_lineage(base)] + [name]
+
+
 def apply_budget(cfg) -> None:
-    """The budget shrinks some method and curriculum values (e.g. SAC's learning_starts), in place."""
+    """The budget shrinks some method and curriculum values (e.g. SAC's learning_starts), in place.
+    A method gets the budget's values for the methods it builds on too (CG-THWM those of TD-MPC2)."""
     with open_dict(cfg):
-        cfg.method = OmegaConf.merge(cfg.method, cfg.budget.method_overrides.get(cfg.method.name, {}))
+        for name in method_lineage(cfg.method.name):
+            cfg.method = OmegaConf.merge(cfg.method, cfg.budget.method_overrides.get(name, {}))
         cfg.curriculum = OmegaConf.merge(cfg.curriculum, cfg.budget.curriculum_overrides)
 
 

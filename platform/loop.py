@@ -24,8 +24,8 @@ def evaluate(agent, env, n_episodes: int, first_seed: int, trace: list | None = 
              stop=None) -> dict[str, float] | None:
     """Deterministic episodes from fixed reset seeds, identical in every evaluation of every run.
 
-    ``trace``: for agents with haptic attention, gets (episode, attention over the window, |force|
-    of each frame) per step of the first TRACED_EPISODES episodes. ``stop``: a StopRequest; when
+    ``trace``: gets (episode, attention over the window, |force| of each frame) per step of the first
+    TRACED_EPISODES episodes, for agents with haptic attention. ``stop``: a StopRequest; when
     it is signalled the evaluation is abandoned and None returned (it is redone on resume)."""
     returns, lengths, success_once, success_at_end = [], [], [], []
     for i in range(n_episodes):
@@ -77,8 +77,7 @@ def train(cfg: DictConfig, run, stop) -> float:
     agent = make_agent(cfg.method.name, env.observation_space, env.action_space,
                        OmegaConf.to_container(cfg.method, resolve=True), seed=cfg.seed, device=cfg.device)
     budget, tag = cfg.budget, f"[{cfg.method.name} seed={cfg.seed}]"
-    if hasattr(agent, "parameter_count"):
-        run.set_tag("parameters", agent.parameter_count)
+    run.set_tag("parameters", agent.parameter_count)
     # The contact-geometry curriculum picks each training episode's task; without it episodes
     # sample the env's full distribution into one replay buffer.
     curriculum = Curriculum(cfg.curriculum, cfg.seed) if curriculum_enabled(cfg) else None
@@ -127,7 +126,7 @@ def train(cfg: DictConfig, run, stop) -> float:
 
     def evaluate_at(step: int) -> dict | None:
         """Logs the evaluation of ``step`` (and, at the end, the diagnostics); None if it was stopped."""
-        trace = [] if step == budget.total_steps and hasattr(agent, "attention") else None
+        trace = [] if step == budget.total_steps else None
         metrics = evaluate(agent, eval_env, budget.eval_episodes, cfg.env.eval_seed, trace, stop)
         if metrics is None:
             return None

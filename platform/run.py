@@ -14,8 +14,9 @@ import sys
 import hydra
 from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, OmegaConf, open_dict
 
+import agents
 from platform import cli, launch, tracking
 from platform.loop import train
 
@@ -46,6 +47,9 @@ def main(cfg: DictConfig) -> float:
     commit = tracking.git_commit()
     key = tracking.run_key(cfg, commit)
     cfg.device = _device(cfg.device)
+    method = agents.resolved_params(cfg.method.name, OmegaConf.to_container(cfg.method, resolve=True))
+    with open_dict(cfg):  # log the values the agent uses, not the nulls it fills in
+        cfg.method = OmegaConf.create(method)
     resolved = OmegaConf.to_container(cfg, resolve=True)
     multirun = hydra_cfg.mode == RunMode.MULTIRUN
     task_overrides = list(hydra_cfg.overrides.task)

@@ -118,3 +118,19 @@ def test_an_unfinished_run_with_a_corrupt_checkpoint_stops_before_any_job(store_
     assert line.startswith(f"error: run {run.info.run_id}") and "cannot resume" in line
     assert "relaunch with resume=never" in line and "not a readable checkpoint" in line
     assert client.get_run(run.info.run_id).info.status == "KILLED" and len(_all_runs(client)) == 2
+
+
+def test_cgthwm_gets_the_budget_values_of_tdmpc2_which_it_builds_on():
+    from platform.cli import apply_budget, compose, method_lineage
+
+    assert method_lineage("cgthwm") == ["tdmpc2", "cgthwm"] and method_lineage("sac") == ["sac"]
+    for budget in ("smoke", "toy", "cpu_hour"):
+        cgthwm = compose(["method=cgthwm", f"budget={budget}"])
+        apply_budget(cgthwm)
+        shrunk = cgthwm.budget.method_overrides.tdmpc2
+        assert shrunk and all(cgthwm.method[key] == value for key, value in shrunk.items()), budget
+    # cpu_hour names only tdmpc2, yet the default method is no longer run at paper size.
+    assert (cgthwm.method.model_size, cgthwm.method.num_samples, cgthwm.method.batch_size) == (1, 128, 128)
+    smoke = compose(["method=cgthwm", "budget=smoke"])
+    apply_budget(smoke)
+    assert smoke.method.haptic_dim == 32  # its own values on top

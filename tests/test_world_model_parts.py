@@ -200,3 +200,17 @@ def test_the_compiled_path_plans_and_updates_like_the_eager_one():
         assert eager.keys() == compiled.keys()
         np.testing.assert_allclose([compiled[k] for k in eager], list(eager.values()), rtol=1e-4, atol=1e-5)
     np.testing.assert_allclose(compiled_actions, eager_actions, rtol=1e-4, atol=1e-5)
+
+
+def test_the_values_tdmpc2_derives_are_filled_in_before_they_are_logged():
+    from agents import resolved_params
+    from platform.cli import apply_budget, compose
+
+    cfg = compose(["method=cgthwm", "budget=smoke"])
+    apply_budget(cfg)
+    params = resolved_params("cgthwm", OmegaConf.to_container(cfg.method, resolve=True))
+    assert (params["enc_dim"], params["mlp_dim"], params["latent_dim"], params["num_q"]) == (256, 384, 128, 2)
+    assert params["discount"] == 0.95 and params["seed_steps"] == 100  # 100-step episodes; smoke's seed phase
+    paper = resolved_params("tdmpc2", OmegaConf.to_container(compose(["method=tdmpc2"]).method, resolve=True))
+    assert paper["mlp_dim"] == 512 and paper["seed_steps"] == 1000 and None not in paper.values()
+    assert resolved_params("sac", {"learning_rate": 3e-4}) == {"learning_rate": 3e-4}

@@ -27,6 +27,9 @@ class WorldModelAgent:
     def reset(self, explore: bool) -> None:
         self.planner.reset(stream(explore))
 
+    def attention(self, obs: dict) -> None:
+        return None  # CG-THWM's haptic encoder has one
+
     def encode_obs(self, obs: dict) -> torch.Tensor:
         """One observation dict (numpy) -> its latent, (1, latent)."""
         tensors = {k: torch.as_tensor(np.asarray(obs[k], np.float32), device=self.device).unsqueeze(0)

@@ -3,11 +3,10 @@ name: smoke
 total_steps: 300           # env interaction steps of training
 eval_every: 150            # env steps between evaluations (and one at the end)
 eval_episodes: 1           # evaluation episodes, seeds env.eval_seed + 0..n-1
-method_overrides:          # per-method values that must shrink with the budget
+method_overrides:          # per-method values that must shrink with the budget (CG-THWM also gets TD-MPC2's)
   sac: {learning_starts: 100, batch_size: 64}
   ppo: {n_steps: 100, batch_size: 50, n_epochs: 2}
-  cgthwm: {model_size: 1, seed_steps: 100, iterations: 2, num_samples: 64, num_elites: 8, num_pi_trajs: 4,
-           batch_size: 32, haptic_dim: 32}
+  cgthwm: {haptic_dim: 32}
   tdmpc2: {model_size: 1, seed_steps: 100, iterations: 2, num_samples: 64, num_elites: 8, num_pi_trajs: 4,
            batch_size: 32}
   tdmpc: {seed_steps: 100, iterations: 2, num_samples: 64, num_elites: 8, batch_size: 32}

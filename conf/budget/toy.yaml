@@ -7,8 +7,7 @@ eval_episodes: 10
 method_overrides:
   tdmpc2: {model_size: 1, enc_dim: 64, mlp_dim: 128, latent_dim: 64, num_q: 2, seed_steps: 500,
            iterations: 4, num_samples: 128, num_elites: 16, num_pi_trajs: 6, batch_size: 64}
-  cgthwm: {model_size: 1, enc_dim: 64, mlp_dim: 128, latent_dim: 64, num_q: 2, seed_steps: 500, haptic_dim: 32,
-           iterations: 4, num_samples: 128, num_elites: 16, num_pi_trajs: 6, batch_size: 64}
+  cgthwm: {haptic_dim: 32}   # and TD-MPC2's values above
   tdmpc: {latent_dim: 32, mlp_dim: 128, enc_dim: 64, seed_steps: 500, horizon_schedule_steps: 1000,
           std_schedule: [0.5, 0.05, 2000], iterations: 4, num_samples: 128, num_elites: 16, batch_size: 64}
   sac: {learning_starts: 500}
