@@ -13,6 +13,7 @@ import signal
 
 from omegaconf import OmegaConf
 
+REPO_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PARALLEL_LAUNCHERS = ("parallel",)     # jobs share this machine's cores
 STOP_SIGNALS = (signal.SIGTERM, signal.SIGUSR2)
 
@@ -38,9 +39,6 @@ def parallelism(launcher: str, max_parallel: int | None, torch_threads: int | No
 def _sweep_batch(launcher: str, max_parallel, torch_threads):
     """Hydra's sweeper launches this many jobs at a time; null: all at once (the launcher queues)."""
     return parallelism(launcher, max_parallel, torch_threads)[0] if launcher in PARALLEL_LAUNCHERS else None
-
-
-REPO_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def register_resolvers() -> None:

@@ -29,7 +29,6 @@ MAX_PARAMS_PER_BATCH = 100
 MAX_TAGS_PER_BATCH = 100
 # Config keys that do not change what a job computes: where it logs, checkpoints and launches.
 NOT_IDENTITY = ("tracking", "checkpoint.path", "checkpoint.every", "resume", "launch", "torch_threads", "device")
-UNFINISHED = ("RUNNING", "SCHEDULED", "KILLED", "FAILED")
 
 
 class TrackingUnavailable(Exception):
@@ -125,8 +124,6 @@ def _experiment_id(client, name: str, uri: str) -> str:
         if found is None:
             raise
         return found.experiment_id
-
-
 
 
 def _is_identity(key: str) -> bool:
