@@ -201,10 +201,13 @@ def check_job(cfg) -> None:
     if cfg.resume not in RESUME_CHOICES:
         raise UsageError(f"resume={cfg.resume} is not one of {', '.join(RESUME_CHOICES)}; "
                          "auto continues unfinished runs and skips finished ones, never starts new runs")
-    max_parallel = cfg.launch.max_parallel
-    if max_parallel is not None and (not isinstance(max_parallel, int) or max_parallel < 1):
-        raise UsageError(f"launch.max_parallel={max_parallel} must be an integer of at least 1 "
-                         "(or null: cores // torch_threads)")
+    for key, null_means in (("launch.max_parallel", "cores // torch_threads"), ("launch.max_jobs", None),
+                            ("torch_threads", "torch's default, or cores // launch.max_parallel")):
+        value = OmegaConf.select(cfg, key)
+        if (value is None and null_means is None) or (value is not None and (
+                not isinstance(value, int) or isinstance(value, bool) or value < 1)):
+            raise UsageError(f"{key}={value} must be an integer of at least 1"
+                             + (f" (or null: {null_means})" if null_means else ""))
     _check_curriculum(cfg)
 
 
@@ -277,9 +280,9 @@ def preflight(argv: list[str]) -> list[str]:
         _check_group_choices(job)
         cfg = compose(job)
         apply_budget(cfg)
+        check_job(cfg)
         if job is jobs[0]:
             _check_sweep_size(len(jobs), cfg.launch.max_jobs)
-        check_job(cfg)
         if cfg.checkpoint.resume:
             _check_checkpoint(cfg.checkpoint.resume, "checkpoint.resume")
         uri = tracking.resolve_uri(cfg.tracking.uri)

@@ -68,6 +68,8 @@ def _all_runs(client):
     (["hydra/launcher=bogus"], "unknown hydra/launcher 'bogus': choose one of local, parallel, slurm"),
     (["-m", "hydra/launcher=parallel", "launch.max_parallel=0", "seed=0-1"], "launch.max_parallel=0 must be"),
     (["-m", "seed=0-600"], "601 jobs, more than launch.max_jobs=500"),
+    (["launch.max_jobs=0"], "launch.max_jobs=0 must be an integer of at least 1"),
+    (["torch_threads=0"], "torch_threads=0 must be an integer of at least 1 (or null"),
     (["resume=sometimes"], "resume=sometimes is not one of auto, never"),
     (["env=push_cube", "curriculum.enabled=true"], "the curriculum needs ComplexPegHole-v1 or PegInsertionSide-v1"),
     (["curriculum.thresholds=[0.7]"], "curriculum.thresholds needs 2 values"),
