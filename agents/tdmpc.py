@@ -19,6 +19,8 @@ from agents.common.nets import mlp, soft_update
 from agents.common.obs import flatten_batch, obs_shapes
 from agents.common.planner import MPPI, MPPIConfig
 
+LOSS_CLAMP = 1e4  # per-sample bound of each loss term (official TD-MPC)
+
 
 def linear_schedule(start: float, end: float, duration: int, step: int) -> float:
     return start + (end - start) * min(1.0, step / duration)
@@ -121,8 +123,11 @@ class TDMPCAgent(WorldModelAgent):
             reward_loss = reward_loss + self.rho[t] * F.mse_loss(predicted_reward, reward[t], reduction="none")
             value_loss = value_loss + self.rho[t] * F.mse_loss(q, td_target[t].expand_as(q), reduction="none").sum(0)
             priority = priority + self.rho[t] * (q - td_target[t]).abs().sum(0)
-        total = cfg["consistency_coef"] * consistency + cfg["reward_coef"] * reward_loss \
-            + cfg["value_coef"] * value_loss                                   # (B, 1)
+        # Each term clamped per sample, as in the official TD-MPC: one diverging term (a huge reward
+        # or TD target) then stops pulling instead of swamping the update.
+        total = cfg["consistency_coef"] * consistency.clamp(max=LOSS_CLAMP) \
+            + cfg["reward_coef"] * reward_loss.clamp(max=LOSS_CLAMP) \
+            + cfg["value_coef"] * value_loss.clamp(max=LOSS_CLAMP)            # (B, 1)
         loss = (weight * total).mean() / H
         self.optim.zero_grad(set_to_none=True)
         loss.backward()

@@ -115,12 +115,12 @@ def test_mppi_finds_the_optimum_of_a_known_quadratic():
         assert torch.allclose(plan, QuadraticToy.best.expand_as(plan), atol=0.05), plan
 
 
-def _fill(buffer_or_agent, steps: int, episode: int, seed: int = 0):
+def _fill(buffer_or_agent, steps: int, episode: int, seed: int = 0, reward_scale: float = 1.0):
     rng = np.random.default_rng(seed)
     obs = {"state": rng.standard_normal(43).astype(np.float32)}
     for i in range(steps):
         next_obs = {"state": rng.standard_normal(43).astype(np.float32)}
-        args = (obs, rng.uniform(-1, 1, 7).astype(np.float32), float(rng.standard_normal()), next_obs)
+        args = (obs, rng.uniform(-1, 1, 7).astype(np.float32), reward_scale * float(rng.standard_normal()), next_obs)
         done = (i + 1) % episode == 0
         if isinstance(buffer_or_agent, ReplayBuffer):
             buffer_or_agent.add(*args, done)
@@ -214,3 +214,20 @@ def test_the_values_tdmpc2_derives_are_filled_in_before_they_are_logged():
     paper = resolved_params("tdmpc2", OmegaConf.to_container(compose(["method=tdmpc2"]).method, resolve=True))
     assert paper["mlp_dim"] == 512 and paper["seed_steps"] == 1000 and None not in paper.values()
     assert resolved_params("sac", {"learning_rate": 3e-4}) == {"learning_rate": 3e-4}
+
+
+def test_tdmpc_clamps_each_loss_term_at_1e4_per_sample():
+    """Rewards of ~1e6 make every sample's reward loss ~1e12: clamped, it gives the reward head no
+    gradient at all, so one update leaves that head exactly as it was."""
+    from agents import make_agent
+
+    agent = make_agent("tdmpc", OBS, ACTIONS, method_params("tdmpc", num_samples=64, num_elites=8, batch_size=16,
+                                                            seed_steps=50), seed=0)
+    _fill(agent, 120, episode=40, reward_scale=1e6)
+    reward_head = [p.detach().clone() for p in agent.model._reward.parameters()]
+    metrics = agent.update()
+    assert metrics["reward_loss"] > 1e4  # logged unclamped
+    assert all(torch.equal(before, after) for before, after in zip(reward_head, agent.model._reward.parameters()))
+    dynamics = [p.detach().clone() for p in agent.model._dynamics.parameters()]
+    agent.update()  # the consistency term is small and still trains the dynamics
+    assert not all(torch.equal(b, a) for b, a in zip(dynamics, agent.model._dynamics.parameters()))
