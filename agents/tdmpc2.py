@@ -57,7 +57,8 @@ class RunningScale:
 
     def update(self, x: torch.Tensor) -> None:
         q = torch.quantile(x.detach().float().flatten(), torch.tensor([0.05, 0.95], device=x.device))
-        self.value = torch.lerp(self.value.to(x.device), q[1] - q[0], self.tau)
+        # A floor of 1, as in the official code: a narrow Q range early on must not blow Q up.
+        self.value = torch.lerp(self.value.to(x.device), torch.clamp(q[1] - q[0], min=1.0), self.tau)
 
     def __call__(self, x: torch.Tensor) -> torch.Tensor:
         return x / self.value.clamp(min=1e-6)
@@ -92,7 +93,7 @@ class WorldModel(nn.Module):
         return out if logits else self.two_hot.decode(out)
 
     def pi(self, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """A squashed-Gaussian action sample and its log-probability."""
+        """A squashed-Gaussian action sample and the Gaussian log-probability before the squash."""
         mean, log_std = self._pi(z).chunk(2, dim=-1)
         log_std = self.log_std_min + 0.5 * (self.log_std_max - self.log_std_min) * (torch.tanh(log_std) + 1)
         return squashed_gaussian(mean, log_std)
@@ -202,11 +203,13 @@ class TDMPC2Agent(WorldModelAgent):
         return loss, zs, consistency / H, reward_loss, value_loss
 
     def _update_pi(self, zs: torch.Tensor) -> float:
-        """Maximise scaled Q plus a little entropy along the imagined latents, rho-weighted."""
+        """Maximise scaled Q plus a little entropy along the imagined latents, rho-weighted. The
+        entropy is TD-MPC2's scaled one: the pre-squash log-probability times the action dimension."""
         action, log_prob = self.model.pi(zs)
         q = self.model.Q(zs, action, "avg", detach=True)
         self.scale.update(q[0])
-        loss = ((self.cfg["entropy_coef"] * log_prob - self.scale(q)).mean(dim=(1, 2)) * self.rho).mean()
+        entropy_term = self.cfg["entropy_coef"] * self.action_dim * log_prob
+        loss = ((entropy_term - self.scale(q)).mean(dim=(1, 2)) * self.rho).mean()
         self.pi_optim.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(self.model._pi.parameters(), self.cfg["grad_clip_norm"])

@@ -231,3 +231,61 @@ def test_tdmpc_clamps_each_loss_term_at_1e4_per_sample():
     dynamics = [p.detach().clone() for p in agent.model._dynamics.parameters()]
     agent.update()  # the consistency term is small and still trains the dynamics
     assert not all(torch.equal(b, a) for b, a in zip(dynamics, agent.model._dynamics.parameters()))
+
+
+def test_the_policy_entropy_is_the_pre_squash_log_probability():
+    from agents.common.nets import squashed_gaussian
+
+    mean, log_std, noise = torch.tensor([[0.3, -1.2, 2.0]]), torch.tensor([[-0.5, 0.1, -2.0]]), torch.randn(1, 3)
+    action, log_prob = squashed_gaussian(mean, log_std, noise)
+    pre_squash = mean + log_std.exp() * noise
+    expected = torch.distributions.Normal(mean, log_std.exp()).log_prob(pre_squash).sum(-1, keepdim=True)
+    torch.testing.assert_close(log_prob, expected)  # no tanh correction
+    torch.testing.assert_close(action, torch.tanh(pre_squash))
+
+
+def test_the_policy_loss_scales_the_entropy_by_the_action_dimension():
+    """The official scaled_entropy: entropy_coef x dim(A) x the pre-squash log-probability, minus scaled Q."""
+    import copy
+
+    from agents import make_agent
+
+    agent = make_agent("tdmpc2", OBS, ACTIONS, method_params("tdmpc2", model_size=1, entropy_coef=0.5), seed=0)
+    zs = torch.randn(4, 8, 128)
+    scale = copy.deepcopy(agent.scale)
+    torch.manual_seed(1)
+    action, log_prob = agent.model.pi(zs)
+    q = agent.model.Q(zs, action, "avg", detach=True)
+    scale.update(q[0])
+    expected = ((0.5 * 7 * log_prob - scale(q)).mean(dim=(1, 2)) * agent.rho).mean()
+    torch.manual_seed(1)
+    assert agent._update_pi(zs) == pytest.approx(float(expected), rel=1e-5)
+
+
+def test_the_q_scale_has_a_floor_of_one():
+    from agents.tdmpc2 import RunningScale
+
+    scale = RunningScale(tau=0.5)
+    for _ in range(20):
+        scale.update(torch.linspace(0, 0.1, 100))  # a 5th-95th percentile range of 0.09
+    assert float(scale.value) == pytest.approx(1.0)
+    scale.update(torch.linspace(0, 10, 101))  # 9 wide: the EMA moves halfway towards it
+    assert float(scale.value) == pytest.approx(5.0)
+
+
+@pytest.mark.parametrize("name", ["tdmpc2", "tdmpc"])
+def test_the_seed_phase_ends_with_seed_steps_updates_at_once(name):
+    from agents import make_agent
+
+    agent = make_agent(name, OBS, ACTIONS, method_params(name, **({"model_size": 1} if name == "tdmpc2" else {}),
+                                                         batch_size=8, seed_steps=30), seed=0)
+    calls = []
+    learn = agent.learn
+    agent.learn = lambda batch: calls.append(1) or learn(batch)
+    _fill(agent, 29, episode=10)
+    assert agent.update() == {} and calls == []
+    _fill(agent, 1, episode=10, seed=1)
+    assert agent.update() and len(calls) == 30  # the step that ends the seed phase
+    _fill(agent, 1, episode=10, seed=2)
+    agent.update()
+    assert len(calls) == 31  # then one per step

@@ -56,10 +56,13 @@ class WorldModelAgent:
             self.planner.reset("train")
 
     def update(self) -> dict[str, float]:
-        """One update per env step once the seed phase is over."""
+        """As the official online trainer: seed_steps updates at once when the seed phase ends,
+        then one per env step. Returns the last update's metrics."""
         if self.steps < self.seed_steps:
             return {}
-        return self.learn(self.buffer.sample(self.cfg["batch_size"], self.device))
+        for _ in range(self.seed_steps if self.steps == self.seed_steps else 1):
+            metrics = self.learn(self.buffer.sample(self.cfg["batch_size"], self.device))
+        return metrics
 
     def state_dict(self) -> dict:
         return {"model": self.model.state_dict(), "steps": self.steps, "buffer": self.buffer.state_dict(),

@@ -174,12 +174,9 @@ def param_count(module: nn.Module) -> int:
 
 
 def squashed_gaussian(mean: torch.Tensor, log_std: torch.Tensor, noise: torch.Tensor | None = None):
-    """tanh(mean + std * noise), its log-probability (summed over action dims) and entropy proxy -log p."""
-    std = log_std.exp()
+    """tanh(mean + std * noise), and the log-probability of the Gaussian sample before the squash
+    (summed over action dims): TD-MPC2's entropy term uses it without the tanh correction."""
     if noise is None:
         noise = torch.randn_like(mean)
-    pre = mean + std * noise
     log_prob = (-0.5 * noise.pow(2) - log_std - 0.5 * math.log(2 * math.pi)).sum(-1, keepdim=True)
-    action = torch.tanh(pre)
-    log_prob = log_prob - torch.log(F.relu(1 - action.pow(2)) + 1e-6).sum(-1, keepdim=True)
-    return action, log_prob
+    return torch.tanh(mean + log_std.exp() * noise), log_prob
