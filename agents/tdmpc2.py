@@ -56,7 +56,7 @@ class RunningScale:
         self.tau, self.value = tau, torch.ones(())
 
     def update(self, x: torch.Tensor) -> None:
-        q = torch.quantile(x.detach().float().flatten(), torch.tensor([0.05, 0.95], device=x.device))
+        q = torch.quantile(x.detach().flatten(), torch.tensor([0.05, 0.95], device=x.device, dtype=x.dtype))
         # A floor of 1, as in the official code: a narrow Q range early on must not blow Q up.
         self.value = torch.lerp(self.value.to(x.device), torch.clamp(q[1] - q[0], min=1.0), self.tau)
 

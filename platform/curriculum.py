@@ -9,10 +9,13 @@ fractions of PegInsertionSide-v1's randomization ranges). Bucket b pairs tier b 
   of the stage) the mean reaches eta_s and at least M of the K reach eta_s.
 - Weight smoothing (eq. 7): after a promotion the bucket weights move linearly from the old
   stage's to the new stage's over ``smoothing_steps``.
-- Hard-case pool: a configuration (bucket, reset seed: the same object and poses again) that
-  failed is retried; it joins the pool once its success over ``pool.attempts`` tries stays below
-  ``pool.threshold`` and leaves when it rises to it. With probability ``pool.probability`` an
-  episode replays a tracked configuration instead of a fresh one.
+- Configurations: a configuration is (bucket, reset seed), the same object and poses again. Each
+  bucket has a fixed set of ``configurations_per_bucket`` of them, drawn once per run, so that a
+  configuration recurs and its success can be measured over tries (fresh 2^31 seeds never recur).
+- Hard-case pool: a configuration is tracked from its first failure; it is hard, and in the pool,
+  once its success over its last ``pool.attempts`` tries is below ``pool.threshold``, and it leaves
+  when that rises to the threshold. With probability ``pool.probability`` an episode replays a
+  hard configuration instead of drawing one; configurations not yet hard are never replayed.
 - Mixed replay (eq. 6) is the agents' side: ``replay_mix`` says how much of each batch comes
   from the current, previous and earliest stage's buffer.
 
@@ -46,16 +49,23 @@ class Task:
 
 
 class HardCasePool:
-    """Failed configurations, retried until they are solved often enough."""
+    """Configurations that keep failing, replayed until they are solved often enough."""
 
     def __init__(self, threshold: float, attempts: int, probability: float, capacity: int):
         self.threshold, self.attempts, self.probability, self.capacity = threshold, attempts, probability, capacity
         self.tracked: dict[tuple[int, int], deque] = {}  # (bucket, seed) -> last outcomes, oldest first
 
+    def is_hard(self, history: deque) -> bool:
+        return len(history) == self.attempts and np.mean(history) < self.threshold
+
+    @property
+    def hard(self) -> list[tuple[int, int]]:
+        """Configurations in the pool proper: below the threshold over their last `attempts` tries."""
+        return [k for k, h in self.tracked.items() if self.is_hard(h)]
+
     @property
     def size(self) -> int:
-        """Configurations in the pool proper: below the threshold over `attempts` tries."""
-        return sum(len(h) == self.attempts for h in self.tracked.values())
+        return len(self.hard)
 
     def record(self, key: tuple[int, int], success: bool) -> None:
         history = self.tracked.get(key)
@@ -70,8 +80,8 @@ class HardCasePool:
             del self.tracked[key]  # solved often enough: it leaves
 
     def draw(self, rng: np.random.Generator, stage: int) -> tuple[int, int] | None:
-        """A tracked configuration of a bucket the stage has reached, with the pool's probability."""
-        keys = [k for k in self.tracked if k[0] <= stage]
+        """A hard configuration of a bucket the stage has reached, with the pool's probability."""
+        keys = [k for k in self.hard if k[0] <= stage]
         if not keys or rng.random() >= self.probability:
             return None
         return keys[rng.integers(len(keys))]
@@ -95,7 +105,11 @@ class Curriculum:
             raise ValueError("curriculum.perturbation_intervals needs one [low, high] within [0, 1] per bucket")
         if not 1 <= cfg.m_of_k <= cfg.window:
             raise ValueError(f"curriculum.m_of_k must be between 1 and window ({cfg.window})")
+        if cfg.configurations_per_bucket < 1:
+            raise ValueError("curriculum.configurations_per_bucket must be at least 1")
         self.rng = np.random.default_rng(seed)
+        self.configurations = np.random.default_rng((seed, len(BUCKETS))).integers(
+            2**31, size=(len(BUCKETS), cfg.configurations_per_bucket))
         self.pool = HardCasePool(cfg.pool.threshold, cfg.pool.attempts, cfg.pool.probability, cfg.pool.capacity)
         self.stage, self.stage_start = 0, 0
         self.weights_from = self.weights_to = self.stage_weights[0]
@@ -120,7 +134,8 @@ class Curriculum:
         if replay is not None:
             return Task(replay[0], replay[1], True)
         bucket = int(self.rng.choice(len(BUCKETS), p=self.weights(step)))
-        return Task(bucket, int(self.rng.integers(2**31)), False)
+        seed = self.configurations[bucket, self.rng.integers(self.configurations.shape[1])]
+        return Task(bucket, int(seed), False)
 
     def replay_mix(self) -> tuple[float, float, float]:
         """(alpha_current, alpha_prev, alpha_early) of eq. 6 in the current stage."""
@@ -170,7 +185,7 @@ class Curriculum:
         self.block = []
 
     def state_dict(self) -> dict:
-        return {"rng": self.rng.bit_generator.state, "stage": self.stage, "stage_start": self.stage_start,
+        return {"rng": self.rng.bit_generator.state, "configurations": self.configurations.tolist(), "stage": self.stage, "stage_start": self.stage_start,
                 "weights_from": self.weights_from, "weights_to": self.weights_to,
                 "evaluations": list(self.evaluations), "block": list(self.block),
                 "bucket_outcomes": [list(d) for d in self.bucket_outcomes],
@@ -179,6 +194,7 @@ class Curriculum:
 
     def load_state_dict(self, state: dict) -> None:
         self.rng.bit_generator.state = state["rng"]
+        self.configurations = np.asarray(state["configurations"], dtype=np.int64)
         self.stage, self.stage_start = state["stage"], state["stage_start"]
         self.weights_from, self.weights_to = np.asarray(state["weights_from"]), np.asarray(state["weights_to"])
         self.evaluations = deque(state["evaluations"], maxlen=self.cfg.window)

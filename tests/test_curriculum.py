@@ -99,13 +99,15 @@ def test_a_promotion_mid_transition_starts_from_the_current_weights():
 
 def test_hard_pool_entry_exit_and_resampling_rate():
     pool = HardCasePool(threshold=0.3, attempts=3, probability=0.1, capacity=10)
+    rng = np.random.default_rng(0)
     pool.record((0, 7), True)
     assert pool.tracked == {}                              # a success is never tracked
     for _ in range(2):
         pool.record((0, 7), False)
     assert (0, 7) in pool.tracked and pool.size == 0       # failing, not yet over 3 attempts
+    assert all(pool.draw(rng, stage=2) is None for _ in range(1000))  # tracked, not hard: never replayed
     pool.record((0, 7), False)
-    assert pool.size == 1                                  # 0/3 < 0.3: in the pool
+    assert pool.hard == [(0, 7)]                           # 0/3 < 0.3: in the pool
     pool.record((0, 7), True)
     assert (0, 7) not in pool.tracked and pool.size == 0   # 1/3 >= 0.3: it leaves
     # a configuration that keeps failing stays
@@ -116,12 +118,43 @@ def test_hard_pool_entry_exit_and_resampling_rate():
     for seed in range(20):
         pool.record((0, 100 + seed), False)
     assert len(pool.tracked) == 10 and (1, 9) not in pool.tracked
+    for seed in range(10, 20):                             # make the tracked ones hard
+        pool.record((0, 100 + seed), False)
+        pool.record((0, 100 + seed), False)
 
-    rng = np.random.default_rng(0)
     draws = [pool.draw(rng, stage=2) for _ in range(20_000)]
     rate = np.mean([d is not None for d in draws])
     assert abs(rate - 0.1) < 4 * np.sqrt(0.1 * 0.9 / 20_000)
     assert pool.draw(rng, stage=-1) is None                # no configuration of a bucket not yet reached
+
+
+def test_a_synthetic_stream_replays_only_configurations_that_are_hard_when_drawn():
+    # 8 configurations in bucket 0; the first two always fail, the third fails until its 6th try,
+    # the rest always succeed. Replays must come only from configurations hard at that moment
+    # (0 of their last 3 tries succeeded, threshold 0.3), and the third must leave once solved.
+    curriculum = Curriculum(config(dwell_steps=10**9, configurations_per_bucket=8,
+                                   pool={"probability": 0.3, "attempts": 3, "threshold": 0.3}), seed=0)
+    seeds = [int(s) for s in curriculum.configurations[0]]
+    tries = dict.fromkeys(seeds, 0)
+    replays, entered = [], {}
+    for episode in range(3000):
+        hard_before = set(curriculum.pool.hard)
+        task = curriculum.next_task(episode * EPISODE)
+        assert task.bucket == 0 and task.seed in tries          # fresh draws come from the fixed set
+        if task.replay:
+            assert (task.bucket, task.seed) in hard_before
+            replays.append(task.seed)
+        tries[task.seed] += 1
+        rank = seeds.index(task.seed)
+        success = rank >= 3 or (rank == 2 and tries[task.seed] >= 6)
+        curriculum.record(task, success, episode * EPISODE)
+        for key in curriculum.pool.hard:
+            entered.setdefault(key[1], tries[key[1]])
+    assert set(curriculum.pool.hard) == {(0, seeds[0]), (0, seeds[1])}
+    assert entered[seeds[0]] == entered[seeds[1]] == 3            # hard exactly at the 3rd failure
+    assert entered[seeds[2]] == 3 and (0, seeds[2]) not in curriculum.pool.tracked  # entered, then left
+    assert set(replays) <= {seeds[0], seeds[1], seeds[2]}
+    assert abs(np.mean([r in seeds[:2] for r in replays]) - 1) < 0.01 and len(replays) > 500
 
 
 def test_pool_replays_reach_next_task_and_do_not_count_for_promotion():

@@ -4,4 +4,5 @@ total_steps: 100000
 eval_every: 5000
 eval_episodes: 10
 method_overrides: {}
-curriculum_overrides: {dwell_steps: 10000, smoothing_steps: 5000}   # stages that fit in 100k steps
+# stages that fit in 100k steps; ~1,000 episodes, so fewer configurations for each to recur
+curriculum_overrides: {dwell_steps: 10000, smoothing_steps: 5000, configurations_per_bucket: 100}

@@ -11,4 +11,5 @@ method_overrides:          # per-method values that must shrink with the budget 
            batch_size: 32}
   tdmpc: {seed_steps: 100, iterations: 2, num_samples: 64, num_elites: 8, batch_size: 32}
 curriculum_overrides:      # a stage evaluation per episode and no dwell: a few episodes exercise every rule
-  {episodes_per_evaluation: 1, window: 1, m_of_k: 1, dwell_steps: 0, smoothing_steps: 100}
+  {episodes_per_evaluation: 1, window: 1, m_of_k: 1, dwell_steps: 0, smoothing_steps: 100,
+   configurations_per_bucket: 2}

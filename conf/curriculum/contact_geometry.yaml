@@ -10,6 +10,8 @@ perturbation_intervals:    # |offset| of peg and box x, y, heading as fractions 
   - [0.0, 0.333]           # (non-overlapping and increasing; [0, 1] is the original's randomization)
   - [0.333, 0.667]
   - [0.667, 1.0]
+configurations_per_bucket: 2000  # fixed (object, poses) seeds per bucket that episodes draw from, so that a
+                           # configuration recurs and the hard-case pool can measure it over tries
 episodes_per_evaluation: 10  # training episodes of a stage per success-rate evaluation
 window: 5                  # K: evaluations in the sliding window
 m_of_k: 4                  # M: of the K, at least M at or above the threshold
@@ -21,7 +23,7 @@ replay_mix:                # eq. 6 (alpha_current, alpha_prev, alpha_early) in s
   - [0.8, 0.2, 0.0]
   - [0.7, 0.2, 0.1]
 pool:                      # hard-case replay pool
-  threshold: 0.3           # a configuration stays while its success over `attempts` tries is below this
-  attempts: 3              # tries before a failing configuration counts as hard
-  probability: 0.1         # chance that an episode replays a tracked configuration
+  threshold: 0.3           # hard: success over its last `attempts` tries below this (it leaves at or above)
+  attempts: 3              # tries before a failing configuration can count as hard
+  probability: 0.1         # chance that an episode replays a hard configuration
   capacity: 1000           # configurations tracked at most (the oldest are forgotten)

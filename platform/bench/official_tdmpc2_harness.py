@@ -1,8 +1,9 @@
 """
-Benchmark harness for the OFFICIAL TD-MPC2 agent (nicklashansen/tdmpc2) on CPU, run by
-``python -m platform.bench.tdmpc2 --official-src DIR --official-python PY``:
-    PY official_tdmpc2_harness.py DIR    (DIR: a checkout's tdmpc2/ folder, unmodified)
-It is not imported by the project; PY is a venv with torch 2.13.0 and tensordict 0.12.4.
+Harness for the OFFICIAL TD-MPC2 agent (nicklashansen/tdmpc2) on CPU, run unmodified by
+    PY official_tdmpc2_harness.py DIR                 speed  (python -m platform.bench.tdmpc2)
+    PY official_tdmpc2_harness.py DIR parity IN OUT   parity (python -m platform.bench.parity)
+DIR: a checkout's tdmpc2/ folder; PY: a venv with torch 2.13.0 and tensordict 0.12.4. The project
+never imports the official code; ``platform.bench.parity`` imports only ``trace_after`` from here.
 
 CPU adaptation (harness-only): the official agent hard-codes torch.device('cuda:0')
 (tdmpc2.py, common/scale.py) and builds Adam with capturable=True (CUDA-only on
@@ -10,50 +11,86 @@ torch 2.13). We give exactly those two official modules a thin proxy of the
 `torch` module in which
   * torch.device('cuda...')               -> torch.device('cpu')
   * torch.optim.Adam(..., capturable=True) -> capturable=False
+  * parity in float64 only: torch.float32 and torch.float -> torch.float64
 Every other attribute is forwarded to the real torch module.
 """
-import os, sys, time, types, statistics
-
-sys.path.insert(0, os.path.abspath(sys.argv[1]))  # the official code imports `common.*`
+import contextlib
+import inspect
+import os
+import statistics
+import sys
+import time
+import types
 
 import torch
-torch.set_num_threads(2)
-torch.manual_seed(0)
-
-import common.scale as official_scale
-import tdmpc2 as official_agent_mod
-from common import MODEL_SIZE
 
 
-# ---------------------------------------------------------------- CPU shim
-_real_device = torch.device
+@contextlib.contextmanager
+def trace_after(function, marker: str, names: tuple, record: list):
+    """While active, appends the locals ``names`` (cloned) of every frame of ``function`` just after
+    each execution of its source line containing ``marker``: values inside a loop, no code changed."""
+    function = inspect.unwrap(function)  # past decorators such as torch.no_grad
+    lines, first = inspect.getsourcelines(function)
+    target = first + next(i for i, line in enumerate(lines) if marker in line)
+    code, pending = function.__code__, False
 
-def _cpu_device(*args, **kwargs):
-    if args and isinstance(args[0], str) and args[0].startswith("cuda"):
-        return _real_device("cpu")
-    return _real_device(*args, **kwargs)
+    def local(frame, event, arg):
+        nonlocal pending
+        if event == "line":
+            if pending:  # the marker line has just run: its assignments are visible now
+                record.append({n: frame.f_locals[n].detach().clone() for n in names})
+            pending = frame.f_lineno == target
+        return local
 
-class _OptimProxy(types.ModuleType):
-    def __init__(self):
-        super().__init__("torch.optim")
-    def __getattr__(self, name):
-        return getattr(torch.optim, name)
-    @staticmethod
-    def Adam(*args, **kwargs):
-        kwargs["capturable"] = False
-        return torch.optim.Adam(*args, **kwargs)
+    sys.settrace(lambda frame, event, arg: local if frame.f_code is code else None)
+    try:
+        yield record
+    finally:
+        sys.settrace(None)
 
-class _TorchProxy(types.ModuleType):
-    def __init__(self):
-        super().__init__("torch")
-        self.device = _cpu_device
-        self.optim = _OptimProxy()
-    def __getattr__(self, name):
-        return getattr(torch, name)
 
-_proxy = _TorchProxy()
-official_agent_mod.torch = _proxy
-official_scale.torch = _proxy
+def load_official(source: str, dtype=None):
+    """The official agent module and model sizes, with the CPU shim applied (and ``dtype`` for the
+    official modules' hard-coded float32, if given)."""
+    sys.path.insert(0, os.path.abspath(source))  # the official code imports `common.*`
+    import common.scale as official_scale
+    import tdmpc2 as official_agent_mod
+    from common import MODEL_SIZE
+
+    real_device = torch.device
+
+    def cpu_device(*args, **kwargs):
+        if args and isinstance(args[0], str) and args[0].startswith("cuda"):
+            return real_device("cpu")
+        return real_device(*args, **kwargs)
+
+    class OptimProxy(types.ModuleType):
+        def __init__(self):
+            super().__init__("torch.optim")
+
+        def __getattr__(self, name):
+            return getattr(torch.optim, name)
+
+        @staticmethod
+        def Adam(*args, **kwargs):
+            kwargs["capturable"] = False
+            return torch.optim.Adam(*args, **kwargs)
+
+    class TorchProxy(types.ModuleType):
+        def __init__(self):
+            super().__init__("torch")
+            self.device = cpu_device
+            self.optim = OptimProxy()
+            if dtype is not None:
+                self.float32 = self.float = dtype
+
+        def __getattr__(self, name):
+            return getattr(torch, name)
+
+    proxy = TorchProxy()
+    official_agent_mod.torch = proxy
+    official_scale.torch = proxy
+    return official_agent_mod, MODEL_SIZE
 
 
 # ---------------------------------------------------------------- config
@@ -62,7 +99,7 @@ class Cfg(dict):
     def __setattr__(self, k, v):
         self[k] = v
 
-def make_cfg():
+def make_cfg(MODEL_SIZE, dropout=0.01):
     cfg = Cfg(
         # environment
         task="bench", obs="state", episodic=False,
@@ -80,7 +117,7 @@ def make_cfg():
         num_bins=101, vmin=-10, vmax=+10,
         # architecture (config.yaml defaults, then overwritten by MODEL_SIZE[5] below)
         model_size=5, num_enc_layers=2, enc_dim=256, num_channels=32, mlp_dim=512,
-        latent_dim=512, task_dim=96, num_q=5, dropout=0.01, simnorm_dim=8,
+        latent_dim=512, task_dim=96, num_q=5, dropout=dropout, simnorm_dim=8,
         # misc
         compile=False, seed=1,
         # env-derived (what parser.py / make_env fill in)
@@ -96,9 +133,12 @@ def make_cfg():
     return cfg
 
 
-def main():
+def speed(source):
+    torch.set_num_threads(2)
+    torch.manual_seed(0)
+    official_agent_mod, MODEL_SIZE = load_official(source)
     print("# loadavg at start (1/5/15 min): %.2f %.2f %.2f  (>~0.5 means another process competes for the 2 cores)" % os.getloadavg())
-    cfg = make_cfg()
+    cfg = make_cfg(MODEL_SIZE)
     agent = official_agent_mod.TDMPC2(cfg)
     print("official params", agent.model.total_params)
 
@@ -144,5 +184,67 @@ def main():
           "| total_loss %.4f" % float(info["total_loss"]))
 
 
+def capture_grads(optimizer, into: dict, names: dict) -> None:
+    """Before each step of ``optimizer``, the (clipped) gradient of every parameter by name."""
+    def hook(opt, args, kwargs):
+        for group in opt.param_groups:
+            for p in group["params"]:
+                if p.grad is not None:
+                    into[names[id(p)]] = p.grad.detach().clone()
+    optimizer.register_step_pre_hook(hook)
+
+
+def parity(source, inputs_path, outputs_path):
+    """Two plans, then one update, of the official agent from the weights, batch and seeds in IN."""
+    torch.set_num_threads(2)
+    inputs = torch.load(inputs_path)
+    dtype = getattr(torch, inputs["dtype"])
+    torch.set_default_dtype(dtype)
+    official_agent_mod, MODEL_SIZE = load_official(source, dtype)
+    from common import math as official_math
+    cfg = make_cfg(MODEL_SIZE, dropout=0.0)
+    agent = official_agent_mod.TDMPC2(cfg)
+    missing, unexpected = agent.model.load_state_dict(inputs["state_dict"], strict=False)
+    assert not unexpected, unexpected
+    state = agent.model.state_dict()
+    for name, value in inputs["state_dict"].items():  # every weight arrived, detached Qs included
+        assert torch.equal(state[name], value), name
+    names = {id(p): n for n, p in agent.model.named_parameters()}
+    seed, (obs, action, reward) = inputs["seed"], inputs["batch"]
+    terminated = torch.zeros_like(reward)
+    out = {}
+
+    torch.manual_seed(seed)
+    with torch.no_grad():
+        out["td_target"] = agent._td_target(agent.model.encode(obs[1:], None), reward, terminated, None)
+
+    out["mppi"] = []
+    for t0 in (True, False):  # a cold start, then a warm start from the first plan's mean
+        record = []
+        torch.manual_seed(seed)
+        with trace_after(official_agent_mod.TDMPC2._plan, "std = std.clamp(", ("mean", "std", "score"), record):
+            agent.act(inputs["obs"], t0=t0, eval_mode=True)
+        out["mppi"].append(record)
+    grads = {}
+    capture_grads(agent.optim, grads, names)
+    capture_grads(agent.pi_optim, grads, names)
+    torch.manual_seed(seed)
+    info = agent._update(obs, action, reward, terminated)
+    out["losses"] = {k: float(info[k]) for k in ("consistency_loss", "reward_loss", "value_loss", "total_loss",
+                                                   "pi_loss", "grad_norm", "pi_scale")}
+    out["grads"] = grads
+    out["params"] = {k: v.detach().clone() for k, v in agent.model.state_dict().items()
+                     if k in inputs["state_dict"]}
+
+    score = out["mppi"][0][-1]["score"].squeeze(1)
+    torch.manual_seed(seed)
+    out["elite_draws"] = torch.stack([official_math.gumbel_softmax_sample(score)
+                                      for _ in range(inputs["draws"])])
+    torch.save(out, outputs_path)
+
+
 if __name__ == "__main__":
-    main()
+    if sys.argv[2:3] == ["parity"]:
+        parity(*sys.argv[1:2], *sys.argv[3:5])
+    else:
+        speed(sys.argv[1])
