@@ -2,8 +2,9 @@
 from __future__ import annotations
 
 from agents.base import Agent
+from agents.params import PARAMS
 
-AGENTS = ("cgthwm", "sac", "ppo", "tdmpc2", "tdmpc")
+AGENTS = tuple(PARAMS)  # the methods, each with its hyperparameter schema
 
 
 def resolved_params(name: str, params: dict) -> dict:

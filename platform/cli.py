@@ -126,19 +126,30 @@ def _check_group_choices(job_overrides: list[str]) -> None:
                              f"(files in conf/{key}/)")
 
 
-def compose(overrides: list[str]):
+def compose(overrides: list[str], return_hydra_config: bool = False):
     from hydra import compose, initialize_config_dir
     from hydra.core.global_hydra import GlobalHydra
 
     GlobalHydra.instance().clear()
     try:
         with initialize_config_dir(config_dir=str(CONF_DIR)):
-            return compose(config_name="config", overrides=overrides)
+            return compose(config_name="config", overrides=overrides, return_hydra_config=return_hydra_config)
     except Exception as exc:  # Hydra's messages are multi-line; keep the first paragraph
         paragraph = str(exc).strip().split("\n\n")[0] or type(exc).__name__
         raise UsageError("bad override: " + " ".join(paragraph.split())) from exc
     finally:
         GlobalHydra.instance().clear()
+
+
+def compose_job(overrides: list[str]):
+    """One job's config as the job sees it (no ``hydra`` node), its group choices and its launcher's values."""
+    from platform.schema import plain
+
+    cfg = compose(overrides, return_hydra_config=True)
+    choices, launcher = dict(cfg.hydra.runtime.choices), plain(cfg.hydra.launcher)
+    with open_dict(cfg):
+        del cfg["hydra"]
+    return cfg, choices, launcher
 
 
 def _job_override_lists(overrides: list[str]) -> list[list[str]]:
@@ -163,52 +174,45 @@ def _check_checkpoint(path, what: str) -> None:
 def method_lineage(name: str) -> list[str]:
     """The method and the methods its config builds on (its defaults list), the base first:
     cgthwm -> ["tdmpc2", "cgthwm"]."""
-    defaults = OmegaConf.load(CONF_DIR / "method" / f"{name}.yaml").get("defaults", [])
+    path = CONF_DIR / "method" / f"{name}.yaml"
+    if not path.is_file():
+        raise UsageError(f"method.name={name!r} has no conf/method/{name}.yaml; pick the method with "
+                         f"method=NAME, one of {', '.join(group_options('method'))}")
+    defaults = OmegaConf.load(path).get("defaults", [])
     bases = [d for d in defaults if isinstance(d, str) and d != "_self_"]
     return [m for base in bases for m in method_lineage(base)] + [name]
 
 
-def apply_budget(cfg) -> None:
+def apply_budget(cfg, overrides: list[str] = ()) -> None:
     """The budget shrinks some method and curriculum values (e.g. SAC's learning_starts), in place.
-    A method gets the budget's values for the methods it builds on too (CG-THWM those of TD-MPC2)."""
+    A method gets the budget's values for the methods it builds on too (CG-THWM those of TD-MPC2).
+    A value the command line sets (``overrides``, e.g. ``method.num_elites=32``) beats the budget's."""
+    from platform.schema import SchemaError, validate_budget
+
+    try:
+        validate_budget(cfg.budget, {"budget": cfg.budget.name})
+    except SchemaError as exc:
+        raise UsageError(str(exc)) from None
+    explicit = {item.partition("=")[0].lstrip("+~") for item in overrides}
+
+    def unless_explicit(group: str, values) -> dict:
+        return {k: v for k, v in values.items() if f"{group}.{k}" not in explicit}
+
     with open_dict(cfg):
         for name in method_lineage(cfg.method.name):
-            cfg.method = OmegaConf.merge(cfg.method, cfg.budget.method_overrides.get(name, {}))
-        cfg.curriculum = OmegaConf.merge(cfg.curriculum, cfg.budget.curriculum_overrides)
+            cfg.method = OmegaConf.merge(cfg.method, unless_explicit("method", cfg.budget.method_overrides.get(name, {})))
+        cfg.curriculum = OmegaConf.merge(cfg.curriculum, unless_explicit("curriculum", cfg.budget.curriculum_overrides))
 
 
-def _check_curriculum(cfg) -> None:
-    from platform.curriculum import CURRICULUM_ENVS, Curriculum, curriculum_enabled
+def check_job(cfg, choices: dict, launcher=None) -> None:
+    """The schema (platform/schema.py) on one composed job, budget applied; each job checks it
+    again at its start. ``choices``: the group options (``hydra.runtime.choices``)."""
+    from platform.schema import SchemaError, validate
 
-    if not curriculum_enabled(cfg):
-        return
-    if cfg.env.id not in CURRICULUM_ENVS:
-        raise UsageError(f"the curriculum needs {' or '.join(CURRICULUM_ENVS)}, not {cfg.env.id}; "
-                         "set curriculum.enabled=false or pick env=complex_peg_hole")
     try:
-        Curriculum(cfg.curriculum, seed=0)
-    except ValueError as exc:
+        validate(cfg, choices, launcher)
+    except SchemaError as exc:
         raise UsageError(str(exc)) from None
-
-
-RESUME_CHOICES = ("auto", "never")
-
-
-def check_job(cfg) -> None:
-    """What one composed job (budget applied) must satisfy; the job itself checks it again at its start."""
-    if not isinstance(cfg.seed, int) or cfg.seed < 0:
-        raise UsageError(f"seed must be a non-negative integer, got {cfg.seed!r}")
-    if cfg.resume not in RESUME_CHOICES:
-        raise UsageError(f"resume={cfg.resume} is not one of {', '.join(RESUME_CHOICES)}; "
-                         "auto continues unfinished runs and skips finished ones, never starts new runs")
-    for key, null_means in (("launch.max_parallel", "cores // torch_threads"), ("launch.max_jobs", None),
-                            ("torch_threads", "torch's default, or cores // launch.max_parallel")):
-        value = OmegaConf.select(cfg, key)
-        if (value is None and null_means is None) or (value is not None and (
-                not isinstance(value, int) or isinstance(value, bool) or value < 1)):
-            raise UsageError(f"{key}={value} must be an integer of at least 1"
-                             + (f" (or null: {null_means})" if null_means else ""))
-    _check_curriculum(cfg)
 
 
 def _check_launcher(launcher: str) -> None:
@@ -278,9 +282,9 @@ def preflight(argv: list[str]) -> list[str]:
     checked_uris, configs = set(), []
     for job in jobs:
         _check_group_choices(job)
-        cfg = compose(job)
-        apply_budget(cfg)
-        check_job(cfg)
+        cfg, choices, launcher = compose_job(job)
+        apply_budget(cfg, job)
+        check_job(cfg, choices, launcher)
         if job is jobs[0]:
             _check_sweep_size(len(jobs), cfg.launch.max_jobs)
         if cfg.checkpoint.resume:

@@ -10,6 +10,7 @@ from __future__ import annotations
 import logging
 import socket
 import sys
+from pathlib import Path
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
@@ -33,12 +34,22 @@ def _device(requested: str) -> str:
     return "cuda" if torch.cuda.is_available() else "cpu"
 
 
+def _log_traceback() -> str:
+    """Writes the exception being handled, with its traceback, to the job's log file(s) only;
+    returns the file's path."""
+    record = log.makeRecord(log.name, logging.ERROR, __file__, 0, "the job crashed", None, sys.exc_info())
+    files = [h for h in logging.getLogger().handlers if isinstance(h, logging.FileHandler)]
+    for handler in files:
+        handler.handle(record)
+    return files[0].baseFilename if files else "no log file"
+
+
 @hydra.main(config_path="../conf", config_name="config")
 def main(cfg: DictConfig) -> float:
     hydra_cfg = HydraConfig.get()
     launcher = hydra_cfg.runtime.choices.get("hydra/launcher", "basic")
-    cli.apply_budget(cfg)
-    cli.check_job(cfg)  # a job started without the preflight (a requeued one) is checked too
+    cli.apply_budget(cfg, hydra_cfg.overrides.task)
+    cli.check_job(cfg, hydra_cfg.runtime.choices)  # a job started without the preflight (a requeued one) too
     _, threads = launch.parallelism(launcher, cfg.launch.max_parallel, cfg.torch_threads)
     import torch
 
@@ -51,6 +62,8 @@ def main(cfg: DictConfig) -> float:
     with open_dict(cfg):  # log the values the agent uses, not the nulls it fills in
         cfg.method = OmegaConf.create(method)
     resolved = OmegaConf.to_container(cfg, resolve=True)
+    if hydra_cfg.output_subdir is not None:  # Hydra saved the composed config; the job runs this one
+        OmegaConf.save(resolved, Path(hydra_cfg.runtime.output_dir) / hydra_cfg.output_subdir / "config.yaml")
     multirun = hydra_cfg.mode == RunMode.MULTIRUN
     task_overrides = list(hydra_cfg.overrides.task)
     tags = {
@@ -85,7 +98,10 @@ def main(cfg: DictConfig) -> float:
             run.finish("KILLED")
             raise
         except BaseException as error:
-            run.finish("FAILED", error=f"{type(error).__name__}: {error}".splitlines()[0][:500])
+            cause = f"{type(error).__name__}: {error}".splitlines()[0][:500]
+            run.finish("FAILED", error=cause)  # what was logged before stays
+            log_file = _log_traceback()
+            log.error("run %s FAILED: %s (traceback in %s)", run.run_id, cause, log_file)
             raise
     run.finish("FINISHED")
     uri = tracking.resolve_uri(cfg.tracking.uri)

@@ -106,7 +106,7 @@ def sweep_cells(sweep_dir: Path, uri: str | None) -> list[Cell]:
     cells, runs_by_experiment = [], {}
     for job in _job_override_lists(task_overrides):
         cfg = compose(job)
-        apply_budget(cfg)
+        apply_budget(cfg, job)
         where = (tracking.resolve_uri(uri or cfg.tracking.uri), cfg.tracking.experiment)
         if where not in runs_by_experiment:
             client = tracking.open_client(where[0])

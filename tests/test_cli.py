@@ -66,14 +66,17 @@ def _all_runs(client):
     (["method=tdmpc2", f"checkpoint.resume={__file__}"], "not a readable checkpoint"),
     (["method=sac", f"checkpoint.resume={__file__}"], "not a readable checkpoint"),
     (["hydra/launcher=bogus"], "unknown hydra/launcher 'bogus': choose one of local, parallel, slurm"),
-    (["-m", "hydra/launcher=parallel", "launch.max_parallel=0", "seed=0-1"], "launch.max_parallel=0 must be"),
+    (["-m", "hydra/launcher=parallel", "launch.max_parallel=0", "seed=0-1"], "launch.max_parallel=0: Input should be greater than or equal to 1 (defined in conf/config.yaml)"),
     (["-m", "seed=0-600"], "601 jobs, more than launch.max_jobs=500"),
-    (["launch.max_jobs=0"], "launch.max_jobs=0 must be an integer of at least 1"),
-    (["torch_threads=0"], "torch_threads=0 must be an integer of at least 1 (or null"),
-    (["resume=sometimes"], "resume=sometimes is not one of auto, never"),
+    (["launch.max_jobs=0"], "launch.max_jobs=0: Input should be greater than or equal to 1"),
+    (["torch_threads=0"], "torch_threads=0: Input should be greater than or equal to 1"),
+    (["resume=sometimes"], "resume='sometimes': Input should be 'auto' or 'never'"),
     (["env=push_cube", "curriculum.enabled=true"], "the curriculum needs ComplexPegHole-v1 or PegInsertionSide-v1"),
     (["curriculum.thresholds=[0.7]"], "curriculum.thresholds needs 2 values"),
     (["curriculum=nonexistent"], "unknown curriculum"),
+    (["env.haptics.source=bogus"], "env.haptics.source='bogus': Input should be 'observer' or 'ft_sensor' "
+                                   "(defined in conf/env/peg_insertion_side.yaml)"),
+    (["method=tdmpc2", "method.num_elites=5000"], "num_elites (5000) cannot exceed num_samples (64)"),
 ])
 def test_bad_input_fails_in_one_line_and_creates_no_run(store_with_one_run, bad, expected):
     uri, client = store_with_one_run

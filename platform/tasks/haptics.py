@@ -154,12 +154,7 @@ class HapticStream:
     """
 
     def __init__(self, base_env, cfg):
-        if cfg.source not in SOURCES:
-            raise ValueError(f"unknown haptics.source {cfg.source!r}; choose one of {', '.join(SOURCES)}")
-        if cfg.frame not in ("tcp", "base"):
-            raise ValueError(f"unknown haptics.frame {cfg.frame!r}; choose tcp or base")
-        if cfg.window < 1:
-            raise ValueError(f"haptics.window must be >= 1, got {cfg.window}")
+        # source, frame and window are validated by platform/schema.py before any job starts
         self.env, self.cfg = base_env, cfg
         device = base_env.device
         self.noise_std = torch.tensor([cfg.force_noise_std] * 3 + [cfg.torque_noise_std] * 3, device=device)

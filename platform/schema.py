@@ -1,0 +1,302 @@
+"""The schema of one composed job: every group's values (type, range or choices) and the rules
+between them, validated before any job starts (the preflight) and again at the top of each job.
+
+Each group of ``conf/`` has a model here (the methods' are in ``agents/params.py``, beside the
+agents); ``Job`` puts them together with the cross-field rules. ``validate(cfg, choices)`` turns
+the first violation into one line that names the key, the value, what is allowed and the file in
+``conf/`` that defines the key. A new group gets a model here and a field in ``Job``.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Literal, Union
+
+from omegaconf import DictConfig, ListConfig, OmegaConf
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, model_validator
+
+from agents.params import PARAMS, Discount, Fraction, NonNegative, NonNegativeInt, Positive, PositiveInt
+from platform.curriculum import BUCKETS, CURRICULUM_ENVS, Curriculum as CurriculumLogic, curriculum_enabled
+
+CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
+GROUPS = ("method", "env", "curriculum", "ablation", "budget", "tracking")
+LOCAL_LAUNCHERS = ("local", "parallel")  # jobs run on this machine: its devices are theirs
+
+
+class SchemaError(ValueError):
+    """A config value the schema refuses; the message is one line."""
+
+
+class Group(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True)
+
+
+class Haptics(Group):
+    """Absent keys: the toy envs' haptics, which have no simulator behind them."""
+    enabled: bool
+    window: PositiveInt
+    source: Literal["observer", "ft_sensor"] | None = None
+    frame: Literal["tcp", "base"] | None = None
+    force_noise_std: NonNegative | None = None
+    torque_noise_std: NonNegative | None = None
+    bias: Annotated[list[float], Field(min_length=6, max_length=6)] | None = None
+    lowpass_hz: Positive | None = None
+
+
+class ComplexPegHoleKwargs(Group):
+    dataset: str | None
+    dataset_size: PositiveInt
+    dataset_seed: NonNegativeInt
+    tier: Literal[BUCKETS] | None
+    object_ids: Annotated[list[NonNegativeInt], Field(min_length=1)] | None
+
+
+TASK_KWARGS = {"ComplexPegHole-v1": ComplexPegHoleKwargs}  # envs whose task_kwargs have a schema
+
+
+class Env(Group):
+    """ManiSkill keys are absent on the built-in toy envs (PointMass)."""
+    name: str
+    id: str
+    max_episode_steps: PositiveInt
+    eval_seed: NonNegativeInt
+    obs_mode: Literal["state"] | None = None
+    control_mode: Literal["pd_ee_delta_pose", "pd_ee_delta_pos", "pd_ee_pose", "pd_joint_delta_pos",
+                          "pd_joint_pos", "pd_joint_vel", "pd_ee_target_delta_pose",
+                          "pd_ee_target_delta_pos", "pd_joint_target_delta_pos"] | None = None
+    reward_mode: Literal["dense", "normalized_dense", "sparse"] | None = None
+    sim_freq: PositiveInt | None = None
+    control_freq: PositiveInt | None = None
+    sim_backend: Literal["physx_cpu", "physx_cuda"] | None = None
+    render_backend: Literal["auto", "cpu", "gpu"] | None = None
+    task_kwargs: dict = {}
+    annotations_in_obs: bool = False
+    haptics: Haptics | None = None
+
+    @model_validator(mode="after")
+    def _consistent(self):
+        if self.sim_freq and self.control_freq and self.sim_freq % self.control_freq:
+            raise ValueError(f"env.sim_freq ({self.sim_freq}) must be a multiple of env.control_freq "
+                             f"({self.control_freq}): each action spans whole physics steps")
+        h = self.haptics
+        if h and h.lowpass_hz and self.sim_freq and h.lowpass_hz >= self.sim_freq / 2:
+            raise ValueError(f"env.haptics.lowpass_hz ({h.lowpass_hz}) must be below half of env.sim_freq "
+                             f"({self.sim_freq / 2:g} Hz), the haptic sampling rate")
+        if h and h.source == "observer" and self.sim_backend == "physx_cuda":
+            raise ValueError("env.haptics.source=observer needs the CPU pinocchio model; with "
+                             "env.sim_backend=physx_cuda use env.haptics.source=ft_sensor")
+        if self.annotations_in_obs and self.id != "ComplexPegHole-v1":
+            raise ValueError(f"env.annotations_in_obs=true needs ComplexPegHole-v1, not {self.id}")
+        if self.id in TASK_KWARGS:
+            try:
+                TASK_KWARGS[self.id].model_validate(self.task_kwargs)
+            except ValidationError as error:
+                first = error.errors()[0]
+                key = ".".join(["env.task_kwargs", *map(str, first["loc"])])
+                raise ValueError(f"{key}={first.get('input')!r}: {first['msg']}") from None
+        return self
+
+
+class Pool(Group):
+    threshold: Fraction
+    attempts: PositiveInt
+    probability: Fraction
+    capacity: PositiveInt
+
+
+class Curriculum(Group):
+    """Shapes and sums (one row per stage, ...) are platform/curriculum.py's own check."""
+    enabled: bool | None
+    stage_weights: list[list[Fraction]]
+    perturbation_intervals: list[list[Fraction]]
+    configurations_per_bucket: PositiveInt
+    episodes_per_evaluation: PositiveInt
+    window: PositiveInt
+    m_of_k: PositiveInt
+    thresholds: list[Fraction]
+    dwell_steps: NonNegativeInt
+    smoothing_steps: NonNegativeInt
+    replay_mix: list[list[Fraction]]
+    pool: Pool
+
+
+class Ablation(Group):
+    name: str
+
+
+class Budget(Group):
+    name: str
+    total_steps: PositiveInt
+    eval_every: PositiveInt
+    eval_episodes: PositiveInt
+    method_overrides: dict[str, dict]
+    curriculum_overrides: dict
+
+    @model_validator(mode="after")
+    def _consistent(self):
+        if self.eval_every > self.total_steps:
+            raise ValueError(f"budget.eval_every ({self.eval_every}) exceeds budget.total_steps "
+                             f"({self.total_steps}): no evaluation but the last")
+        for method, values in self.method_overrides.items():
+            if method not in PARAMS:
+                raise ValueError(f"budget.method_overrides.{method}: unknown method; known: {', '.join(PARAMS)}")
+            unknown = set(values) - set(PARAMS[method].model_fields)
+            if unknown:
+                raise ValueError(f"budget.method_overrides.{method}: {', '.join(sorted(unknown))} "
+                                 f"not a {method} parameter")
+        unknown = set(self.curriculum_overrides) - set(Curriculum.model_fields)
+        if unknown:
+            raise ValueError(f"budget.curriculum_overrides: {', '.join(sorted(unknown))} not a curriculum key")
+        return self
+
+
+class Tracking(Group):
+    uri: str | None
+    experiment: Annotated[str, Field(min_length=1)]
+    flush_every_s: NonNegative
+
+
+class Checkpoint(Group):
+    every: NonNegativeInt
+    path: str
+    resume: str | None
+
+
+class Launch(Group):
+    max_parallel: PositiveInt | None
+    max_jobs: PositiveInt
+
+
+class Launcher(BaseModel):
+    """The values our launcher files set (submitit's dataclasses already check their types)."""
+    model_config = ConfigDict(extra="allow", strict=True)
+    timeout_min: PositiveInt
+
+
+class SlurmLauncher(Launcher):
+    cpus_per_task: PositiveInt
+    gpus_per_node: NonNegativeInt | None
+    tasks_per_node: PositiveInt
+    mem_gb: Positive | None
+    signal_delay_s: NonNegativeInt
+    max_num_timeout: NonNegativeInt
+    array_parallelism: PositiveInt
+
+
+LAUNCHERS = {"local": None, "parallel": Launcher, "slurm": SlurmLauncher}
+
+Method = Annotated[Union[tuple(PARAMS.values())], Field(discriminator="name")]
+
+
+class Job(Group):
+    method: Method
+    env: Env
+    curriculum: Curriculum
+    ablation: Ablation
+    budget: Budget
+    tracking: Tracking
+    seed: NonNegativeInt
+    device: Annotated[str, Field(pattern=r"^(auto|cpu|cuda(:\d+)?)$")]
+    torch_threads: PositiveInt | None
+    resume: Literal["auto", "never"]
+    checkpoint: Checkpoint
+    launch: Launch
+
+    @model_validator(mode="after")
+    def _consistent(self, info: ValidationInfo):
+        cfg = OmegaConf.create({"method": {"name": self.method.name}, "env": {"id": self.env.id},
+                                "curriculum": self.curriculum.model_dump()})
+        if curriculum_enabled(cfg):
+            if self.env.id not in CURRICULUM_ENVS:
+                raise ValueError(f"the curriculum needs {' or '.join(CURRICULUM_ENVS)}, not {self.env.id}; "
+                                 "set curriculum.enabled=false or pick env=complex_peg_hole")
+            CurriculumLogic(cfg.curriculum, seed=0)  # its stage shapes and sums
+        launcher = (info.context or {}).get("launcher")
+        if self.device.startswith("cuda") and launcher in LOCAL_LAUNCHERS:
+            import torch
+
+            if not torch.cuda.is_available():
+                raise ValueError(f"device={self.device} but this machine has no CUDA device; use device=auto "
+                                 "(the GPU where a job has one) or device=cpu")
+        return self
+
+
+def plain(node):
+    """The config as plain values, interpolations resolved where they can be outside a job
+    (``${hydra:...}`` stays as written)."""
+    if isinstance(node, DictConfig):
+        out = {}
+        for key in node:
+            try:
+                out[key] = plain(node[key])
+            except Exception:  # an interpolation that only a running job can resolve
+                out[key] = OmegaConf.to_container(node, resolve=False)[key]
+        return out
+    if isinstance(node, ListConfig):
+        return [plain(item) for item in node]
+    return node
+
+
+def defining_file(key: str, choices: dict) -> str:
+    """The file in conf/ that defines ``key`` (dotted), following a group option's defaults list."""
+    parts = key.split(".")
+    if parts[0] == "hydra" and parts[1:2] == ["launcher"]:
+        return f"conf/hydra/launcher/{choices.get('hydra/launcher')}.yaml"
+    if parts[0] not in GROUPS or choices.get(parts[0]) is None:
+        return "conf/config.yaml"
+    group, option = parts[0], choices[parts[0]]
+    while True:
+        path = CONF_DIR / group / f"{option}.yaml"
+        if not path.is_file():
+            return f"conf/{group}/"
+        node = OmegaConf.to_container(OmegaConf.load(path), resolve=False)
+        inner = node
+        for part in parts[1:]:
+            inner = inner.get(part) if isinstance(inner, dict) else None
+        if inner is not None or len(parts) == 1:
+            return str(path.relative_to(CONF_DIR.parent))
+        bases = [d for d in node.get("defaults", []) if isinstance(d, str) and d != "_self_"]
+        if not bases:
+            return str((CONF_DIR / group / f"{choices[group]}.yaml").relative_to(CONF_DIR.parent))
+        option = bases[0]
+
+
+def _one_line(error: ValidationError, data: dict, prefix: tuple, choices: dict) -> str:
+    first = error.errors()[0]
+    loc = list(prefix) + [str(p) for p in first["loc"]]
+    if len(loc) > 1 and loc[0] == "method" and loc[1] in PARAMS:
+        del loc[1]  # the discriminator's tag, not a key
+    key = ".".join(loc)
+    message = first["msg"].removeprefix("Value error, ")
+    if first["type"] == "extra_forbidden":
+        message = "not a key of this group"
+    more = f" (and {len(error.errors()) - 1} more)" if len(error.errors()) > 1 else ""
+    if first["type"] == "value_error" or not key:
+        return f"{message}{more} ({defining_file(key or 'seed', choices)})"
+    return f"{key}={first['input']!r}: {message}{more} (defined in {defining_file(key, choices)})"
+
+
+def validate_budget(budget, choices: dict) -> None:
+    """The budget group alone: it must be sound before its overrides are applied."""
+    try:
+        Budget.model_validate(plain(budget))
+    except ValidationError as error:
+        raise SchemaError(_one_line(error, {}, ("budget",), choices)) from None
+
+
+def validate(cfg, choices: dict, launcher_cfg=None) -> None:
+    """Raises SchemaError (one line) unless the job config ``cfg`` (budget applied, no ``hydra``
+    node) and the launcher's values satisfy the schema."""
+    launcher = choices.get("hydra/launcher")
+    data = plain(cfg)
+    try:
+        Job.model_validate(data, context={"launcher": launcher})
+    except ValidationError as error:
+        raise SchemaError(_one_line(error, data, (), choices)) from None
+    except ValueError as error:  # a rule that validated a nested value itself
+        raise SchemaError(str(error).splitlines()[0]) from None
+    model = LAUNCHERS.get(launcher)
+    if model is not None and launcher_cfg is not None:
+        try:
+            model.model_validate(plain(launcher_cfg))
+        except ValidationError as error:
+            raise SchemaError(_one_line(error, {}, ("hydra", "launcher"), choices)) from None
