@@ -210,10 +210,10 @@ def train(cfg: DictConfig, run, stop) -> float:
                 interval_start, interval_steps = time.perf_counter(), 0
                 update_seconds, timed_updates = 0.0, 0
 
+            if stop.signum is not None:  # stop_here writes the checkpoint: once, not twice on a due step
+                raise stop_here(step)
             if step == budget.total_steps or (cfg.checkpoint.every and step % cfg.checkpoint.every == 0):
                 checkpoint(step)
-            if stop.signum is not None:
-                raise stop_here(step)
         return float(eval_metrics.get("eval/success_once", float("nan")))
     finally:
         env.close()
