@@ -185,7 +185,8 @@ class Curriculum:
         self.block = []
 
     def state_dict(self) -> dict:
-        return {"rng": self.rng.bit_generator.state, "configurations": self.configurations.tolist(), "stage": self.stage, "stage_start": self.stage_start,
+        return {"rng": self.rng.bit_generator.state, "configurations": self.configurations.tolist(),
+                "stage": self.stage, "stage_start": self.stage_start,
                 "weights_from": self.weights_from, "weights_to": self.weights_to,
                 "evaluations": list(self.evaluations), "block": list(self.block),
                 "bucket_outcomes": [list(d) for d in self.bucket_outcomes],

@@ -260,7 +260,7 @@ def defining_file(key: str, choices: dict) -> str:
         option = bases[0]
 
 
-def _one_line(error: ValidationError, data: dict, prefix: tuple, choices: dict) -> str:
+def _one_line(error: ValidationError, prefix: tuple, choices: dict) -> str:
     first = error.errors()[0]
     loc = list(prefix) + [str(p) for p in first["loc"]]
     if len(loc) > 1 and loc[0] == "method" and loc[1] in PARAMS:
@@ -271,7 +271,7 @@ def _one_line(error: ValidationError, data: dict, prefix: tuple, choices: dict) 
         message = "not a key of this group"
     more = f" (and {len(error.errors()) - 1} more)" if len(error.errors()) > 1 else ""
     if first["type"] == "value_error" or not key:
-        return f"{message}{more} ({defining_file(key or 'seed', choices)})"
+        return f"{message}{more} ({defining_file(key, choices)})"
     return f"{key}={first['input']!r}: {message}{more} (defined in {defining_file(key, choices)})"
 
 
@@ -280,23 +280,20 @@ def validate_budget(budget, choices: dict) -> None:
     try:
         Budget.model_validate(plain(budget))
     except ValidationError as error:
-        raise SchemaError(_one_line(error, {}, ("budget",), choices)) from None
+        raise SchemaError(_one_line(error, ("budget",), choices)) from None
 
 
 def validate(cfg, choices: dict, launcher_cfg=None) -> None:
     """Raises SchemaError (one line) unless the job config ``cfg`` (budget applied, no ``hydra``
-    node) and the launcher's values satisfy the schema."""
+    node) and the launcher's values (plain, as ``cli.compose_job`` gives them) satisfy the schema."""
     launcher = choices.get("hydra/launcher")
-    data = plain(cfg)
     try:
-        Job.model_validate(data, context={"launcher": launcher})
-    except ValidationError as error:
-        raise SchemaError(_one_line(error, data, (), choices)) from None
-    except ValueError as error:  # a rule that validated a nested value itself
-        raise SchemaError(str(error).splitlines()[0]) from None
+        Job.model_validate(plain(cfg), context={"launcher": launcher})
+    except ValidationError as error:  # the rules' ValueErrors arrive wrapped in it too
+        raise SchemaError(_one_line(error, (), choices)) from None
     model = LAUNCHERS.get(launcher)
     if model is not None and launcher_cfg is not None:
         try:
-            model.model_validate(plain(launcher_cfg))
+            model.model_validate(launcher_cfg)
         except ValidationError as error:
-            raise SchemaError(_one_line(error, {}, ("hydra", "launcher"), choices)) from None
+            raise SchemaError(_one_line(error, ("hydra", "launcher"), choices)) from None

@@ -47,6 +47,7 @@ import numpy as np
 import torch
 from omegaconf import OmegaConf
 
+from agents.common.planner import MPPI
 from platform.bench.official_tdmpc2_harness import capture_grads, trace_after
 
 OBS_DIM, ACTION_DIM, EPISODE, BATCH, HORIZON, SEED = 43, 7, 100, 256, 3, 0
@@ -106,7 +107,6 @@ def run_ours(agent, obs, batch) -> dict:
     torch.manual_seed(SEED)
     out["td_target"] = agent.targets(batch["obs"]["state"], batch["reward"])[1]
     out["mppi"] = []
-    from agents.common.planner import MPPI
     for cold in (True, False):
         record = []
         if cold:
