@@ -27,7 +27,7 @@ test: setup
 	$(PY) -m pytest -q $(PYTEST_ARGS)
 
 figures: setup
-	$(PY) -m platform.report.figures $(FIGURE_ARGS)
+	$(PY) -m platform.report $(FIGURE_ARGS)
 
 ui: setup
 	$(VENV)/bin/mlflow ui --backend-store-uri sqlite:///$(CURDIR)/mlruns/mlflow.db --port 5000

@@ -14,9 +14,10 @@ from pathlib import Path
 
 from omegaconf import OmegaConf, open_dict
 
+from platform.schema import GROUPS  # the config groups of conf/
+
 REPO_ROOT = Path(__file__).resolve().parents[1]
 CONF_DIR = REPO_ROOT / "conf"
-PROJECT_GROUPS = ("method", "env", "curriculum", "ablation", "budget", "tracking")
 # Hydra flags that take the next argv item as their value.
 FLAGS_WITH_VALUE = {"-c", "--cfg", "-p", "--package", "-cn", "--config-name",
                     "-cp", "--config-path", "-cd", "--config-dir", "-i", "--info"}
@@ -120,7 +121,7 @@ def _check_group_choices(job_overrides: list[str]) -> None:
     for item in job_overrides:
         key, _, value = item.partition("=")
         key = key.lstrip("+~")
-        if key in PROJECT_GROUPS and value not in group_options(key):
+        if key in GROUPS and value not in group_options(key):
             options = ", ".join(group_options(key))
             raise UsageError(f"unknown {key} '{value}': choose one of {options} "
                              f"(files in conf/{key}/)")
@@ -130,6 +131,9 @@ def compose(overrides: list[str], return_hydra_config: bool = False):
     from hydra import compose, initialize_config_dir
     from hydra.core.global_hydra import GlobalHydra
 
+    from platform.launch import register_resolvers
+
+    register_resolvers()
     GlobalHydra.instance().clear()
     try:
         with initialize_config_dir(config_dir=str(CONF_DIR)):
@@ -139,6 +143,33 @@ def compose(overrides: list[str], return_hydra_config: bool = False):
         raise UsageError("bad override: " + " ".join(paragraph.split())) from exc
     finally:
         GlobalHydra.instance().clear()
+
+
+def declared_matrix(group_selection: list[str], overrides: list[str]) -> list[str]:
+    """The sweep an experiment declares (``hydra.sweeper.params``, conf/experiment/), as overrides for
+    the keys the command line leaves open: ``seed=0-1`` on the command line beats the experiment's seeds."""
+    from platform.schema import SchemaError, validate_experiment
+
+    for item in group_selection:
+        key = item.partition("=")[0]
+        if key.lstrip("~") == "experiment":
+            raise UsageError(f"'{item}': an experiment is added to the config, not swapped in; "
+                             f"write +{item.lstrip('~')}")
+    if not any(item.partition("=")[0].lstrip("+") == "experiment" for item in group_selection):
+        return []
+    cfg = compose(group_selection + [o for o in overrides if o.partition("=")[0].startswith("experiment.")],
+                  return_hydra_config=True)
+    try:
+        validate_experiment(cfg.experiment, dict(cfg.hydra.runtime.choices))
+    except SchemaError as exc:
+        raise UsageError(str(exc)) from None
+    params = cfg.hydra.sweeper.params
+    given = {item.partition("=")[0].lstrip("+~") for item in overrides}
+    missing = [m for m in cfg.experiment.methods if m not in params.method.split(",")]
+    if missing and "method" not in given:
+        print(f"preflight: {cfg.experiment.name} declares {', '.join(missing)}, not implemented yet: not launched, "
+              "and reported missing by make figures", file=sys.stderr)
+    return [f"{key}={value}" for key, value in params.items() if key not in given]
 
 
 def compose_job(overrides: list[str]):
@@ -267,12 +298,13 @@ def preflight(argv: list[str]) -> list[str]:
 
     flags, overrides = split_argv(argv)
     overrides, aliased = expand_aliases(overrides)
-    group_selection = [o for o in overrides if o.partition("=")[0].lstrip("+~") in PROJECT_GROUPS
+    group_selection = [o for o in overrides if o.partition("=")[0].lstrip("+~") in GROUPS
                        and "," not in o]
     _check_group_choices(group_selection)
     _check_launcher(_launcher_choice(overrides))
-    overrides, expanded = expand_ranges(overrides, _int_keys(compose(group_selection)))
-    if (expanded or aliased) and not ({"-m", "--multirun"} & set(flags)):
+    matrix = declared_matrix(group_selection, overrides)
+    overrides, expanded = expand_ranges(overrides + matrix, _int_keys(compose(group_selection)))
+    if (expanded or aliased or matrix) and not ({"-m", "--multirun"} & set(flags)):
         flags = ["--multirun"] + flags
 
     try:

@@ -41,11 +41,22 @@ def _sweep_batch(launcher: str, max_parallel, torch_threads):
     return parallelism(launcher, max_parallel, torch_threads)[0] if launcher in PARALLEL_LAUNCHERS else None
 
 
+def experiment_matrix(experiment) -> dict[str, str]:
+    """An experiment's jobs (conf/experiment/) as Hydra sweep parameters: its methods that exist
+    (the others are reported missing by ``make figures``), its ablations, seeds 0..seeds-1."""
+    from agents import AGENTS
+
+    methods = [m for m in experiment.methods if m in AGENTS]
+    return {"method": ",".join(methods), "ablation": ",".join(experiment.ablations),
+            "seed": ",".join(str(s) for s in range(experiment.seeds))}
+
+
 def register_resolvers() -> None:
-    """``${sweep_batch:...}`` (conf/config.yaml), ``${if_null:value,default}`` and ``${repo_root:}``
-    (conf/hydra/launcher/slurm.yaml)."""
+    """``${sweep_batch:...}`` (conf/config.yaml), ``${experiment_matrix:...}`` (conf/experiment/),
+    ``${if_null:value,default}`` and ``${repo_root:}`` (conf/hydra/launcher/slurm.yaml)."""
     if not OmegaConf.has_resolver("sweep_batch"):
         OmegaConf.register_resolver("sweep_batch", _sweep_batch)
+        OmegaConf.register_resolver("experiment_matrix", experiment_matrix)
         OmegaConf.register_resolver("if_null", lambda value, default: default if value is None else value)
         OmegaConf.register_resolver("repo_root", lambda: REPO_ROOT)
 

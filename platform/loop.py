@@ -20,18 +20,14 @@ def seed_everything(seed: int) -> None:
     torch.manual_seed(seed)
 
 
-def evaluate(agent, env, n_episodes: int, first_seed: int, trace: list | None = None,
-             stop=None) -> dict[str, float] | None:
-    """Deterministic episodes from fixed reset seeds, identical in every evaluation of every run.
-
-    ``trace``: gets (episode, attention over the window, |force| of each frame) per step of the first
-    TRACED_EPISODES episodes, for agents with haptic attention. ``stop``: a StopRequest; when
-    it is signalled the evaluation is abandoned and None returned (it is redone on resume)."""
+def _episodes(agent, env, n_episodes: int, first_seed: int, options: dict | None, trace: list | None,
+              stop) -> dict[str, float] | None:
+    """Means over ``n_episodes`` evaluation episodes reset with seeds first_seed + i and ``options``."""
     returns, lengths, success_once, success_at_end = [], [], [], []
     for i in range(n_episodes):
         if stop is not None and stop.signum is not None:
             return None
-        obs, _ = env.reset(seed=first_seed + i)
+        obs, _ = env.reset(seed=first_seed + i, options=options)
         agent.reset(explore=False)
         done, episode_return, length, ever = False, 0.0, 0, False
         while not done:
@@ -48,8 +44,33 @@ def evaluate(agent, env, n_episodes: int, first_seed: int, trace: list | None = 
         lengths.append(length)
         success_once.append(float(ever))
         success_at_end.append(float(info["success"]))
-    return {"eval/success_once": np.mean(success_once), "eval/success_at_end": np.mean(success_at_end),
-            "eval/return": np.mean(returns), "eval/episode_len": np.mean(lengths)}
+    return {"success_once": np.mean(success_once), "success_at_end": np.mean(success_at_end),
+            "return": np.mean(returns), "episode_len": np.mean(lengths)}
+
+
+def evaluate(agent, env, n_episodes: int, first_seed: int, trace: list | None = None,
+             stop=None) -> dict[str, float] | None:
+    """Deterministic episodes from fixed reset seeds, identical in every evaluation of every run.
+
+    On a task whose objects come in tiers (``env.tiers``, ComplexPegHole-v1) each tier gets
+    ``n_episodes`` (``eval/<tier>/...``, the same objects and poses in every run), and ``eval/...``
+    is their mean weighted by each tier's share of the objects: the full distribution's value,
+    estimated stratified. ``trace``: gets (episode, attention over the window, |force| of each
+    frame) per step of the first TRACED_EPISODES episodes (of the first tier), for agents with
+    haptic attention. ``stop``: a StopRequest; when it is signalled the evaluation is abandoned and
+    None returned (it is redone on resume)."""
+    if not env.tiers:
+        metrics = _episodes(agent, env, n_episodes, first_seed, None, trace, stop)
+        return None if metrics is None else {f"eval/{k}": v for k, v in metrics.items()}
+    results, overall = {}, {}
+    for tier, share in env.tiers.items():
+        metrics = _episodes(agent, env, n_episodes, first_seed, {"tier": tier}, trace if not results else None, stop)
+        if metrics is None:
+            return None
+        for key, value in metrics.items():
+            results[f"eval/{tier}/{key}"] = value
+            overall[key] = overall.get(key, 0.0) + share * value
+    return results | {f"eval/{key}": value for key, value in overall.items()}
 
 
 def _eta(seconds: float) -> str:

@@ -68,6 +68,7 @@ def main(cfg: DictConfig) -> float:
     task_overrides = list(hydra_cfg.overrides.task)
     tags = {
         "method": cfg.method.name, "env": cfg.env.name, "ablation": cfg.ablation.name, "seed": cfg.seed,
+        "experiment": OmegaConf.select(cfg, "experiment.name", default=""),
         "budget": cfg.budget.name, "git_commit": commit, "host": socket.gethostname(), "launcher": launcher,
         "hydra_job_num": hydra_cfg.job.num if multirun else 0,
         "hydra_sweep_dir": hydra_cfg.sweep.dir if multirun else "",
@@ -107,7 +108,7 @@ def main(cfg: DictConfig) -> float:
     uri = tracking.resolve_uri(cfg.tracking.uri)
     ui = f"mlflow ui --backend-store-uri {uri}" if uri.startswith("sqlite") else f"open {uri}"
     log.info("run %s finished in experiment '%s' | browse: %s | figures: make figures EXPERIMENT=%s "
-             "-> reports/figures/success_rate.png", run.run_id, cfg.tracking.experiment, ui,
+             "-> reports/figures/index.md", run.run_id, cfg.tracking.experiment, ui,
              cfg.tracking.experiment)
     return success
 

@@ -16,9 +16,10 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationIn
 
 from agents.params import PARAMS, Discount, Fraction, NonNegative, NonNegativeInt, Positive, PositiveInt
 from platform.curriculum import BUCKETS, CURRICULUM_ENVS, Curriculum as CurriculumLogic, curriculum_enabled
+from platform.report.style import METHODS as METHOD_STYLES
 
 CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
-GROUPS = ("method", "env", "curriculum", "ablation", "budget", "tracking")
+GROUPS = ("method", "env", "curriculum", "ablation", "budget", "tracking", "experiment")
 LOCAL_LAUNCHERS = ("local", "parallel")  # jobs run on this machine: its devices are theirs
 
 
@@ -121,6 +122,29 @@ class Curriculum(Group):
 
 class Ablation(Group):
     name: str
+    label: Annotated[str, Field(min_length=1)]  # its name in figures and tables
+
+
+class Experiment(Group):
+    """A paper experiment (conf/experiment/): its jobs are methods x ablations x seeds."""
+    name: Annotated[str, Field(min_length=1)]
+    figure: str
+    title: str
+    methods: Annotated[list[Literal[tuple(METHOD_STYLES)]], Field(min_length=1)]
+    ablations: Annotated[list[str], Field(min_length=1)]
+    seeds: PositiveInt
+
+    @model_validator(mode="after")
+    def _consistent(self):
+        known = sorted(p.stem for p in (CONF_DIR / "ablation").glob("*.yaml"))
+        unknown = [a for a in self.ablations if a not in known]
+        if unknown:
+            raise ValueError(f"experiment.ablations: {', '.join(unknown)} not in conf/ablation/ "
+                             f"(known: {', '.join(known)})")
+        if not any(m in PARAMS for m in self.methods):
+            raise ValueError(f"experiment.methods: none of {', '.join(self.methods)} is implemented yet "
+                             f"(implemented: {', '.join(PARAMS)})")
+        return self
 
 
 class Budget(Group):
@@ -200,6 +224,7 @@ class Job(Group):
     resume: Literal["auto", "never"]
     checkpoint: Checkpoint
     launch: Launch
+    experiment: Experiment | None = None  # only with +experiment=NAME
 
     @model_validator(mode="after")
     def _consistent(self, info: ValidationInfo):
@@ -281,6 +306,14 @@ def validate_budget(budget, choices: dict) -> None:
         Budget.model_validate(plain(budget))
     except ValidationError as error:
         raise SchemaError(_one_line(error, ("budget",), choices)) from None
+
+
+def validate_experiment(experiment, choices: dict) -> None:
+    """The experiment group alone: its matrix must be sound before its jobs are derived from it."""
+    try:
+        Experiment.model_validate(plain(experiment))
+    except ValidationError as error:
+        raise SchemaError(_one_line(error, ("experiment",), choices)) from None
 
 
 def validate(cfg, choices: dict, launcher_cfg=None) -> None:

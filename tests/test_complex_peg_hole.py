@@ -236,3 +236,40 @@ def test_dataset_card_renders_every_tier(tmp_path):
     peg = np.abs(pixels - [0xEC, 0x73, 0x57]).sum(axis=1) < 60   # the peg's colour, shaded
     block = np.abs(pixels - [0xFF, 0xD2, 0x89]).sum(axis=1) < 60
     assert peg.mean() > 0.002 and block.mean() > 0.01, (peg.mean(), block.mean())
+
+
+def test_evaluation_reports_each_tier_on_the_same_objects_and_poses_in_every_env():
+    """Per-tier evaluation (platform/loop.py): each tier's episodes reset from fixed seeds to the same
+    object and initial state in any env instance; the overall value is the share-weighted mean."""
+    from platform.cli import compose
+    from platform.loop import evaluate
+    from platform.tasks import make_env
+
+    class StandStill:
+        def reset(self, explore):
+            pass
+
+        def act(self, obs, explore):
+            return np.zeros(7, dtype=np.float32)
+
+        def attention(self, obs):
+            return None
+
+    cfg = compose(["env=complex_peg_hole", "env.task_kwargs.dataset_size=300", "env.haptics.enabled=false",
+                   "env.max_episode_steps=3"]).env
+    first, second = make_env(cfg), make_env(cfg)
+    assert first.tiers == {"easy": 1 / 3, "medium": 1 / 3, "hard": 1 / 3}
+    for tier in TIERS:
+        for seed in (cfg.eval_seed, cfg.eval_seed + 1):
+            a, _ = first.reset(seed=seed, options={"tier": tier})
+            b, _ = second.reset(seed=seed, options={"tier": tier})
+            assert first.unwrapped.rows[0].tier == tier
+            assert first.unwrapped.rows[0].object_id == second.unwrapped.rows[0].object_id
+            np.testing.assert_array_equal(a["state"], b["state"])
+    metrics = evaluate(StandStill(), first, 2, cfg.eval_seed)
+    assert {f"eval/{t}/return" for t in TIERS} <= set(metrics)
+    assert metrics["eval/return"] == pytest.approx(np.mean([metrics[f"eval/{t}/return"] for t in TIERS]))
+    assert metrics["eval/easy/episode_len"] == 3
+    hard_only = make_env(compose(["env=complex_peg_hole", "env.task_kwargs.dataset_size=300",
+                                  "env.task_kwargs.tier=hard", "env.haptics.enabled=false"]).env)
+    assert hard_only.tiers == {"hard": 1.0}

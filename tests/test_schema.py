@@ -21,6 +21,7 @@ GROUPS = [(model, "method", [f"method={name}"]) for name, model in PARAMS.items(
     (schema.ComplexPegHoleKwargs, "env.task_kwargs", ["env=complex_peg_hole"]),
     (schema.Curriculum, "curriculum", []),
     (schema.Ablation, "ablation", []),
+    (schema.Experiment, "experiment", ["+experiment=fig6_ablations"]),
     (schema.Budget, "budget", []),
     (schema.Tracking, "tracking", []),
     (schema.Checkpoint, "checkpoint", []),

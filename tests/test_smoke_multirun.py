@@ -81,35 +81,23 @@ def _expected_curves(client, runs, metric):
     return {m: (np.mean(v, axis=0), np.std(v, axis=0)) for m, v in by_method.items()}
 
 
-@pytest.mark.parametrize("name, metric", [("success_rate", "eval/success_once"), ("eval_return", "eval/return")])
-def test_make_figures_plots_mlflow_means_and_stds(smoke_multirun, name, metric):
+def test_make_figures_draws_mlflow_means_and_stds_of_a_sweep_without_an_experiment(smoke_multirun):
+    """The user's own sweep (no +experiment): its MLflow experiment is reported with the rows it holds."""
     import pandas as pd
-
-    from platform.report import figures
 
     tmp, uri, client, runs, _ = smoke_multirun
     out = tmp / "figures"
     made = subprocess.run(["make", "figures", "EXPERIMENT=peg_insertion_side", f"TRACKING_URI={uri}", f"OUT={out}"],
                           cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert made.returncode == 0, made.stderr
-    assert (out / f"{name}.png").stat().st_size > 0 and (out / f"{name}.pdf").stat().st_size > 0
-    expected = _expected_curves(client, runs, metric)
-
-    written = pd.read_csv(out / f"{name}.csv")
-    for method, (mean, std) in expected.items():
-        rows = written[written.label == method].sort_values("step")
+    target = out / "peg_insertion_side" / "smoke"
+    assert (target / "peg_insertion_side.png").stat().st_size > 0 and (target / "peg_insertion_side.pdf").stat().st_size > 0
+    expected = _expected_curves(client, runs, "eval/success_once")
+    written = pd.read_csv(target / "peg_insertion_side.csv")
+    for method, label in (("sac", "SAC"), ("ppo", "PPO")):
+        rows = written[written.label == label].sort_values("step")
+        mean, std = expected[method]
         np.testing.assert_allclose(rows["mean"], mean, rtol=1e-6)
         np.testing.assert_allclose(rows["std"], std, rtol=1e-6, atol=1e-9)
-        assert list(rows["n"]) == [2, 2]
-
-    curves = figures.load_curves("peg_insertion_side", uri, metric)
-    fig = figures.plot_curves(figures.summarize(curves), curves, "t", metric)
-    ax = fig.axes[0]
-    assert sorted(line.get_label() for line in ax.lines) == ["ppo (n=2 seeds)", "sac (n=2 seeds)"]
-    for line, band in zip(ax.lines, ax.collections):
-        mean, std = expected[line.get_label().split()[0]]
-        np.testing.assert_allclose(line.get_ydata(), mean, rtol=1e-6)
-        vertices = band.get_paths()[0].vertices
-        for x, m, s in zip(line.get_xdata(), mean, std):
-            ys = vertices[np.isclose(vertices[:, 0], x), 1]
-            np.testing.assert_allclose([ys.min(), ys.max()], [m - s, m + s], rtol=1e-6, atol=1e-9)
+        assert list(rows["n"]) == [2, 2] and list(rows["step"]) == [150, 300]
+    assert "| SAC | MFRL | PegInsertionSide-v1 | dense | 0 | 300 | 100 | 1 | 2 of 2 |" in (target / "table1.md").read_text()

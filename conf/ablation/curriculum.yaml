@@ -3,5 +3,6 @@
 # (all objects, the original's perturbation ranges) into one replay buffer.
 ablation:
   name: curriculum
+  label: w/o curriculum    # its name in figures and tables
 curriculum:
   enabled: false

@@ -3,6 +3,7 @@
 # `ablation=window` on the command line runs all five).
 ablation:
   name: window_1
+  label: window k = 1 (single frame)  # its name in figures and tables
 env:
   haptics:
     window: 1

@@ -3,6 +3,7 @@
 # `ablation=window` on the command line runs all five).
 ablation:
   name: window_6
+  label: window k = 6  # its name in figures and tables
 env:
   haptics:
     window: 6

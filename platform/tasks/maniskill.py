@@ -72,6 +72,12 @@ class _ObservationInterface:
     batched = False
 
     def _attach(self, env_cfg) -> None:
+        from platform.tasks.complex_peg_hole.env import ComplexPegHoleEnv
+
+        # Each tier the task's objects hold, with its share of them; ``reset(options={"tier": t})``
+        # draws from one. Evaluation reports success per tier and their share-weighted mean.
+        task = self.env.unwrapped
+        self.tiers = task.tier_shares if isinstance(task, ComplexPegHoleEnv) else {}
         self.haptics = HapticStream(self.env.unwrapped, env_cfg.haptics) if env_cfg.haptics.enabled else None
         self.annotations_in_obs = bool(env_cfg.get("annotations_in_obs", False))
         if self.annotations_in_obs and not hasattr(self.env.unwrapped, "annotations"):

@@ -18,6 +18,7 @@ SPRING = 5.0  # N per unit of distance: the felt pull towards the hidden goal
 class PointMass(gym.Env):
     """State: position, velocity, goal (6) or, hidden, position and velocity (4). Action: a force in
     [-1, 1]^2. Reward: 1 - tanh(4 d)."""
+    tiers: dict[str, float] = {}  # no object tiers (see TaskObservation.tiers)
 
     def __init__(self, max_episode_steps: int = 50, hidden_goal: bool = False, haptics_window: int | None = None):
         self.max_episode_steps, self.hidden_goal, self.window = max_episode_steps, hidden_goal, haptics_window

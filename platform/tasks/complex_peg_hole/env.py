@@ -87,6 +87,7 @@ class ComplexPegHoleEnv(PerturbedPegInsertionSideEnv):
             raise ValueError("no ComplexPeg-Hole object matches the chosen tier/object_ids")
         self.table = table.reset_index(drop=True)
         self.tier_rows = {t: np.flatnonzero(self.table.tier.to_numpy() == t) for t in TIERS}
+        self.tier_shares = {t: len(rows) / len(self.table) for t, rows in self.tier_rows.items() if len(rows)}
         super().__init__(*args, **kwargs)
 
     def _load_scene(self, options: dict):

@@ -1,0 +1,4 @@
+"""``python -m platform.report``: see platform/report/build.py."""
+from platform.report.build import main
+
+main()

@@ -1,0 +1,209 @@
+"""What a report is drawn from: an experiment's design (its declared rows and seeds) and its runs in
+MLflow, read in batches (one query per metric for all runs, not one per run)."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from platform.curriculum import BUCKETS as TIERS  # per-tier evaluation metrics: eval/<tier>/success_once
+from platform.report.style import METHODS, VARIANT_COLOURS
+
+SUCCESS = "success_once"  # the figures' success rate: an evaluation episode that succeeded at any step
+LEFT_OUT = ("FAILED", "KILLED", "RUNNING", "SCHEDULED")  # counted, never drawn
+BULK_RESULTS = 25000  # an MLflow server answers at most this many points per bulk request
+
+
+class ReportError(Exception):
+    """Nothing to draw, or a store that does not answer; the message is one line and says what to do."""
+
+
+@dataclass(frozen=True)
+class Row:
+    """One curve: a method with an ablation."""
+    method: str
+    ablation: str
+    label: str
+    colour: str
+    on_top: bool  # CG-THWM's full method is drawn above the others
+
+
+@dataclass
+class Design:
+    """An experiment's rows and seeds: declared in conf/experiment/, or (an MLflow experiment
+    launched without one) whatever the runs hold."""
+    name: str
+    figure: str
+    title: str
+    rows: list[Row]
+    seeds: int
+    declared: bool
+    mlflow_experiment: str = ""
+    launch: str = ""  # the command that launches it
+
+
+def declared_experiments() -> list[str]:
+    from platform.cli import group_options
+
+    return group_options("experiment")
+
+
+def _ablation_label(name: str) -> str:
+    from omegaconf import OmegaConf
+
+    from platform.cli import CONF_DIR
+
+    return OmegaConf.load(CONF_DIR / "ablation" / f"{name}.yaml").ablation.label
+
+
+def make_rows(pairs: list[tuple[str, str]]) -> list[Row]:
+    """Labels and colours: by method when methods differ, by variant when one method's ablations do."""
+    methods = list(dict.fromkeys(m for m, _ in pairs))
+    ablations = list(dict.fromkeys(a for _, a in pairs))
+    rows = []
+    for method, ablation in pairs:
+        style = METHODS[method]
+        if len(ablations) == 1 and ablation == "none":
+            label = style.label
+        elif len(methods) == 1:
+            label = _ablation_label(ablation)
+        else:
+            label = f"{style.label}, {_ablation_label(ablation)}"
+        colour = style.colour if len(methods) > 1 else VARIANT_COLOURS[ablations.index(ablation) % len(VARIANT_COLOURS)]
+        rows.append(Row(method, ablation, label, colour, on_top=(method == "cgthwm" and ablation == "none")))
+    return rows
+
+
+def declared_design(name: str) -> Design:
+    from platform.cli import compose
+
+    cfg = compose([f"+experiment={name}"])
+    exp = cfg.experiment
+    rows = make_rows([(m, a) for m in exp.methods for a in exp.ablations])
+    return Design(exp.name, exp.figure, exp.title, rows, int(exp.seeds), declared=True,
+                  mlflow_experiment=cfg.tracking.experiment,
+                  launch=f"python -m platform.run -m +experiment={name}")
+
+
+def adhoc_design(mlflow_experiment: str, runs: pd.DataFrame) -> Design:
+    pairs = list(dict.fromkeys(zip(runs.method, runs.ablation)))
+    pairs.sort(key=lambda p: (list(METHODS).index(p[0]) if p[0] in METHODS else len(METHODS), p[1] != "none", p[1]))
+    seeds = int(runs[runs.status == "FINISHED"].groupby(["method", "ablation"]).seed.nunique().max())
+    return Design(mlflow_experiment, "", mlflow_experiment, make_rows(pairs), seeds, declared=False,
+                  mlflow_experiment=mlflow_experiment, launch="python -m platform.run -m ...")
+
+
+@dataclass
+class Runs:
+    """The runs of one experiment and budget: ``table`` one row per run (the newest finished run
+    per row and seed is ``used``), ``curves`` per metric the used runs' (run_id, step, value) points."""
+    table: pd.DataFrame
+    curves: dict[str, pd.DataFrame] = field(default_factory=dict)
+    _by_run: dict = field(default_factory=dict)
+
+    def points(self, key: str, run_id: str) -> pd.DataFrame:
+        """One run's (step, value) points of metric ``key``, in step order (empty if it logged none)."""
+        if key not in self._by_run:
+            self._by_run[key] = {r: group for r, group in self.curves[key].groupby("run_id")}
+        return self._by_run[key].get(run_id, self.curves[key].iloc[:0])
+
+
+def client_for(uri: str):
+    from mlflow.tracking import MlflowClient
+
+    from platform import tracking
+
+    if uri.startswith("sqlite:///") and not Path(uri[len("sqlite:///"):]).is_file():  # reading creates none
+        raise ReportError(f"no MLflow store at {uri[len('sqlite:///'):]}; launch a run first "
+                          "(python -m platform.run) or pass --tracking-uri of the store that holds the runs")
+    try:
+        tracking.check_reachable(uri)
+    except tracking.TrackingUnavailable as exc:
+        raise ReportError(str(exc)) from None
+    return MlflowClient(tracking_uri=uri)
+
+
+def run_table(client, mlflow_experiment: str) -> pd.DataFrame:
+    """Every platform run of the MLflow experiment (all statuses), one row each; empty if none."""
+    from platform import tracking
+
+    found = client.get_experiment_by_name(mlflow_experiment)
+    rows = []
+    for run in tracking.all_runs(client, found.experiment_id, "tags.method != ''") if found else []:
+        tags, params = run.data.tags, run.data.params
+        rows.append({"run_id": run.info.run_id, "status": run.info.status, "start_time": run.info.start_time,
+                     "method": tags.get("method"), "ablation": tags.get("ablation", "none"),
+                     "seed": int(tags.get("seed", -1)), "budget": tags.get("budget", "?"),
+                     "git_commit": tags.get("git_commit", "unknown"), "params": params})
+    table = pd.DataFrame(rows, columns=["run_id", "status", "start_time", "method", "ablation", "seed", "budget",
+                                        "git_commit", "params"])
+    # A rerun of a seed replaces the older run: the newest finished run per (row, seed) is used.
+    finished = table[table.status == "FINISHED"].sort_values("start_time", ascending=False)
+    newest = finished.drop_duplicates(["method", "ablation", "seed", "budget"]).run_id
+    table["used"] = table.run_id.isin(set(newest))
+    return table
+
+
+def metric_histories(client, run_ids: list[str], key: str) -> pd.DataFrame:
+    """(run_id, step, value) of metric ``key`` for all ``run_ids``, in one query on a database store
+    and in requests of many runs on a server."""
+    from mlflow.store.tracking.rest_store import RestStore
+    from mlflow.store.tracking.sqlalchemy_store import SqlAlchemyStore
+
+    store = client._tracking_client.store  # MlflowClient has no bulk read; its store does
+    if isinstance(store, SqlAlchemyStore):
+        return _database_histories(store, run_ids, key)
+    if isinstance(store, RestStore):
+        points = _rest_histories(store, run_ids, key)
+    else:
+        points = [(run_id, m.step, m.value) for run_id in run_ids for m in client.get_metric_history(run_id, key)]
+    return pd.DataFrame(points, columns=["run_id", "step", "value"])
+
+
+def _database_histories(store, run_ids: list[str], key: str) -> pd.DataFrame:
+    """One SELECT on MLflow's ``metrics`` table: building an MLflow entity per point costs ~25 us,
+    which for 100 runs x 500 points x 4 metrics is most of the read."""
+    from sqlalchemy import bindparam, text
+
+    query = text("SELECT run_uuid AS run_id, step, value, is_nan FROM metrics "
+                 "WHERE key = :key AND run_uuid IN :run_ids").bindparams(bindparam("run_ids", expanding=True))
+    frames = []
+    with store.engine.connect() as connection:
+        for i in range(0, len(run_ids), 500):  # the database's limit on bound parameters
+            frames.append(pd.read_sql(query, connection, params={"key": key, "run_ids": list(run_ids[i:i + 500])}))
+    points = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=["run_id", "step", "value",
+                                                                                        "is_nan"])
+    points.loc[points.is_nan.astype(bool), "value"] = np.nan  # MLflow stores NaN as 0 with a flag
+    return points.drop(columns="is_nan")
+
+
+def _rest_histories(store, run_ids: list[str], key: str, per_request: int = 40) -> list[tuple]:
+    """The UI's bulk endpoint: at most 100 runs and BULK_RESULTS points a request; a full answer may
+    be cut, so that request is split in two."""
+    from mlflow.utils.rest_utils import http_request
+
+    points, pending = [], [list(run_ids[i:i + per_request]) for i in range(0, len(run_ids), per_request)]
+    while pending:
+        chunk = pending.pop()
+        response = http_request(store.get_host_creds(), "/ajax-api/2.0/mlflow/metrics/get-history-bulk", "GET",
+                                params={"run_id": chunk, "metric_key": key, "max_results": BULK_RESULTS})
+        response.raise_for_status()
+        metrics = response.json().get("metrics", [])
+        if len(metrics) >= BULK_RESULTS and len(chunk) > 1:
+            pending += [chunk[:len(chunk) // 2], chunk[len(chunk) // 2:]]
+            continue
+        points += [(m["run_id"], m.get("step", 0), m["value"]) for m in metrics]
+    return points
+
+
+def load_runs(client, table: pd.DataFrame) -> Runs:
+    """The used runs' success curves: overall and, where logged, per tier."""
+    used = table[table.used].run_id.tolist()
+    runs = Runs(table)
+    for key in [f"eval/{SUCCESS}"] + [f"eval/{tier}/{SUCCESS}" for tier in TIERS]:
+        history = metric_histories(client, used, key) if used else pd.DataFrame(columns=["run_id", "step", "value"])
+        if len(history) or key == f"eval/{SUCCESS}":
+            runs.curves[key] = history.sort_values(["run_id", "step"]).drop_duplicates(["run_id", "step"], keep="last")
+    return runs

@@ -1,0 +1,83 @@
+"""The paper's experiments (conf/experiment/): each declares its matrix, the preflight expands it,
+the command line narrows it, and declared methods that do not exist yet are not launched."""
+from __future__ import annotations
+
+import pytest
+
+from agents import AGENTS
+from platform import cli
+from platform.report.style import METHODS
+from tests.helpers import sqlite_uri
+
+
+@pytest.fixture
+def uri(tmp_path):
+    return sqlite_uri(tmp_path / "mlflow.db")
+
+
+def jobs(argv: list[str]) -> tuple[list[str], list[list[str]]]:
+    flags, overrides = cli.split_argv(cli.preflight(argv))
+    return flags, cli._job_override_lists(overrides)
+
+
+def values(job_list, key: str) -> set[str]:
+    return {o.partition("=")[2] for job in job_list for o in job if o.partition("=")[0] == key}
+
+
+def test_fig4_launches_every_implemented_method_for_five_seeds(uri):
+    flags, job_list = jobs(["+experiment=fig4_complex_peg_hole", "budget=smoke", f"tracking.uri={uri}"])
+    assert "--multirun" in flags
+    assert values(job_list, "method") == set(AGENTS) == {"cgthwm", "tdmpc2", "tdmpc", "sac", "ppo"}
+    assert values(job_list, "seed") == {"0", "1", "2", "3", "4"} and len(job_list) == 25
+    cfg, _, _ = cli.compose_job(job_list[0])
+    assert cfg.env.id == "ComplexPegHole-v1" and cfg.budget.name == "smoke"  # the command line's budget wins
+    assert cfg.tracking.experiment == "fig4_complex_peg_hole" and "modem" in cfg.experiment.methods
+
+
+@pytest.mark.parametrize("name, ablations", [
+    ("fig6_ablations", {"none", "haptic", "curriculum", "window_1"}),
+    ("fig7_windows", {"window_1", "window_2", "window_4", "window_6", "window_10"}),
+])
+def test_ablation_figures_sweep_cgthwm_variants(uri, name, ablations):
+    _, job_list = jobs([f"+experiment={name}", "budget=smoke", f"tracking.uri={uri}"])
+    assert values(job_list, "method") == {"cgthwm"} and values(job_list, "ablation") == ablations
+    assert len(job_list) == 5 * len(ablations)
+
+
+def test_fig5_runs_one_million_steps_on_peg_insertion_side(uri):
+    cfg = cli.compose(["+experiment=fig5_peg_insertion_side"])
+    assert cfg.env.id == "PegInsertionSide-v1" and cfg.budget.total_steps == 1_000_000
+
+
+def test_the_command_line_narrows_the_declared_matrix(uri):
+    _, job_list = jobs(["+experiment=fig6_ablations", "budget=smoke", "seed=0-1", "ablation=haptic,none",
+                        f"tracking.uri={uri}"])
+    assert values(job_list, "seed") == {"0", "1"} and values(job_list, "ablation") == {"haptic", "none"}
+    assert len(job_list) == 4
+    _, job_list = jobs(["+experiment=fig7_windows", "budget=smoke", "experiment.seeds=2", f"tracking.uri={uri}"])
+    assert len(job_list) == 10
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["experiment=fig6_ablations"], "write +experiment=fig6_ablations"),
+    (["+experiment=fig99"], "unknown experiment 'fig99': choose one of fig4_complex_peg_hole, fig5_peg_insertion_side"),
+    (["+experiment=fig6_ablations", "experiment.ablations=[none,nope]"], "nope not in conf/ablation/"),
+    (["+experiment=fig6_ablations", "experiment.methods=[modem]"], "none of modem is implemented yet"),
+    (["+experiment=fig6_ablations", "experiment.seeds=0"], "experiment.seeds=0"),
+])
+def test_bad_experiments_stop_in_the_preflight(uri, argv, message):
+    with pytest.raises(cli.UsageError, match=message.replace("+", r"\+").replace("[", r"\[")):
+        cli.preflight(argv + [f"tracking.uri={uri}"])
+
+
+def test_every_method_has_a_style_and_every_declared_method_is_in_the_roster():
+    assert set(AGENTS) <= set(METHODS)
+    for name in cli.group_options("experiment"):
+        assert set(cli.compose([f"+experiment={name}"]).experiment.methods) <= set(METHODS)
+
+
+def test_the_users_own_ablation_sweep_is_unchanged(uri):
+    flags, job_list = jobs(["-m", "ablation=haptic,curriculum", "seed=0-4", f"tracking.uri={uri}"])
+    assert len(job_list) == 10 and values(job_list, "ablation") == {"haptic", "curriculum"}
+    cfg, _, _ = cli.compose_job(job_list[0])
+    assert "experiment" not in cfg and cfg.tracking.experiment == "peg_insertion_side"
