@@ -36,6 +36,8 @@ class Haptics(Group):
     enabled: bool
     window: PositiveInt
     source: Literal["observer", "ft_sensor"] | None = None
+    observer_method: Literal["momentum", "direct"] | None = None
+    observer_gain: Positive | None = None
     frame: Literal["tcp", "base"] | None = None
     force_noise_std: NonNegative | None = None
     torque_noise_std: NonNegative | None = None
@@ -82,6 +84,9 @@ class Env(Group):
         if h and h.lowpass_hz and self.sim_freq and h.lowpass_hz >= self.sim_freq / 2:
             raise ValueError(f"env.haptics.lowpass_hz ({h.lowpass_hz}) must be below half of env.sim_freq "
                              f"({self.sim_freq / 2:g} Hz), the haptic sampling rate")
+        if h and h.observer_gain and self.sim_freq and h.observer_gain > self.sim_freq:
+            raise ValueError(f"env.haptics.observer_gain ({h.observer_gain:g}/s) must not exceed env.sim_freq "
+                             f"({self.sim_freq}): the discrete observer is stable for K dt <= 1")
         if h and h.source == "observer" and self.sim_backend == "physx_cuda":
             raise ValueError("env.haptics.source=observer needs the CPU pinocchio model; with "
                              "env.sim_backend=physx_cuda use env.haptics.source=ft_sensor")

@@ -5,18 +5,21 @@ import weakref
 import numpy as np
 import pytest
 
+from platform.bench.scenarios import (apply_force_at_tcp, contact_force, grasp_peg, haptic_env, link, peg_mass,
+                                      place_wall_ahead, sine_motion, tcp_rotation)
 from platform.cli import compose
 from platform.tasks import make_env, make_vector_env
-from tests.scenarios import (apply_force_at_tcp, contact_force, grasp_peg, haptic_env, peg_mass,
-                             place_wall_ahead, sine_motion, tcp_rotation)
 
-SOURCES = ["observer", "ft_sensor"]
+# Each wrench source and observer method, as config overrides.
+SOURCES = {"observer-momentum": ["env.haptics.source=observer", "env.haptics.observer_method=momentum"],
+           "observer-direct": ["env.haptics.source=observer", "env.haptics.observer_method=direct"],
+           "ft_sensor": ["env.haptics.source=ft_sensor"]}
 
 
 @pytest.mark.parametrize("source", SOURCES)
 def test_known_force_at_the_tcp_is_recovered_while_the_arm_moves(source):
     force = np.array([10.0, -5.0, -20.0])
-    env = haptic_env(f"env.haptics.source={source}", "env.haptics.frame=base")
+    env = haptic_env(*SOURCES[source], "env.haptics.frame=base")
     env.reset(seed=0)
     apply_force_at_tcp(env, force)
     errors, torques, start = [], [], None
@@ -36,7 +39,7 @@ def test_known_force_at_the_tcp_is_recovered_while_the_arm_moves(source):
 def test_tcp_frame_is_the_base_frame_rotated(source):
     readings = {}
     for frame in ("base", "tcp"):
-        env = haptic_env(f"env.haptics.source={source}", f"env.haptics.frame={frame}")
+        env = haptic_env(*SOURCES[source], f"env.haptics.frame={frame}")
         env.reset(seed=0)
         apply_force_at_tcp(env, [3.0, 4.0, -12.0])
         for t in range(3):
@@ -49,7 +52,7 @@ def test_tcp_frame_is_the_base_frame_rotated(source):
 
 @pytest.mark.parametrize("source", SOURCES)
 def test_a_grasped_peg_at_rest_reads_its_weight(source):
-    env = haptic_env(f"env.haptics.source={source}", "env.haptics.frame=base")
+    env = haptic_env(*SOURCES[source], "env.haptics.frame=base")
     obs = grasp_peg(env, seed=0, hanging=True, settle_steps=20)
     weight = peg_mass(env) * 9.81
     reading = obs["haptics"][:, :3]
@@ -60,7 +63,7 @@ def test_a_grasped_peg_at_rest_reads_its_weight(source):
 @pytest.mark.parametrize("source", SOURCES)
 def test_wall_contact_spike_appears_at_its_physics_step_against_the_motion(source):
     k, per_step = 10, 5
-    env = haptic_env(f"env.haptics.source={source}", "env.haptics.frame=base", f"env.haptics.window={k}")
+    env = haptic_env(*SOURCES[source], "env.haptics.frame=base", f"env.haptics.window={k}")
     grasp_peg(env, seed=0, settle_steps=3)
     axis = place_wall_ahead(env, gap=0.03)
     contacts = []
@@ -90,7 +93,8 @@ def test_wall_contact_spike_appears_at_its_physics_step_against_the_motion(sourc
 
 @pytest.mark.parametrize("k", [1, 2, 4, 6, 10])
 def test_window_shape_and_padding(k):
-    env = haptic_env(f"env.haptics.window={k}", "env.haptics.frame=base")
+    # The unfiltered estimate: each sample under the load reads it in full (momentum lags by 1/K).
+    env = haptic_env(f"env.haptics.window={k}", "env.haptics.frame=base", *SOURCES["observer-direct"])
     obs, _ = env.reset(seed=0)
     assert obs["haptics"].shape == (k, 6) and obs["haptics"].dtype == np.float32
     assert not obs["haptics"].any(), "zeros before the first physics sample"
@@ -123,7 +127,8 @@ def test_same_seed_gives_identical_observations_with_noise():
 
 
 def test_bias_and_lowpass_are_applied():
-    env = haptic_env("env.haptics.bias=[1,2,3,0,0,0]", "env.haptics.lowpass_hz=5", "env.haptics.frame=base")
+    env = haptic_env("env.haptics.bias=[1,2,3,0,0,0]", "env.haptics.lowpass_hz=5", "env.haptics.frame=base",
+                     *SOURCES["observer-direct"])  # unfiltered at the source: the stream's filter alone
     env.reset(seed=0)
     apply_force_at_tcp(env, [0.0, 0.0, -10.0])
     obs, *_ = env.step(np.zeros(7, dtype=np.float32))
@@ -184,3 +189,47 @@ def test_batched_path_matches_the_single_env_and_clears_windows_on_auto_reset():
             np.testing.assert_allclose(obs["haptics"][0].numpy(), expected["haptics"], atol=1e-4)
     assert bool(truncated[0]), "the episode ends at its time limit"
     assert not obs["haptics"].any(), "the auto-reset env starts with an empty window"
+
+
+@pytest.mark.parametrize("gain", [50.0, 25.0])
+def test_momentum_observer_is_a_first_order_filter_of_the_external_force(gain):
+    """A constant force switched on at a physics step: r_n = F (1 - (1 - K dt)^n), n steps later."""
+    env = haptic_env(*SOURCES["observer-momentum"], "env.haptics.frame=base", "env.haptics.window=10",
+                     f"env.haptics.observer_gain={gain}")
+    env.reset(seed=0)
+    force = np.array([0.0, 8.0, -15.0])
+    on = {"push": False}
+    base = env.unwrapped
+    previous = base._before_simulation_step
+
+    def push():
+        previous()
+        if on["push"]:
+            link(base, "panda_hand").add_force_at_point(force.astype(np.float32),
+                                                       link(base, "panda_hand_tcp").entity_pose.p)
+
+    base._before_simulation_step = push
+    hold = np.zeros(7, dtype=np.float32)
+    for _ in range(6):
+        obs, *_ = env.step(hold)
+    assert np.abs(obs["haptics"][:, :3]).max() < 0.1  # nothing touches the hand yet
+    on["push"] = True
+    for _ in range(2):  # 10 physics steps under the force
+        obs, *_ = env.step(hold)
+    decay = 1 - gain / env.unwrapped.sim_freq
+    expected = force * (1 - decay ** np.arange(1, 11))[:, None]
+    np.testing.assert_allclose(obs["haptics"][:, :3], expected, atol=0.15)
+
+
+def test_free_motion_reads_the_held_pegs_weight_for_every_source_and_method():
+    """The accuracy benchmark's free-motion scene: nothing touches, the arm carries the peg."""
+    from platform.bench.haptics_accuracy import free_episode, free_metrics
+
+    env = haptic_env("ablation=haptic")
+    recorder = free_episode(env, seed=0)
+    weight = peg_mass(env) * 9.81
+    for name in recorder.sources:
+        metrics = free_metrics(recorder, name, weight)
+        assert len(metrics["low"]) > 20, name
+        assert np.percentile(metrics["low"], 95) < 1.0, (name, np.percentile(metrics["low"], 95))
+        assert metrics["spikes"] == 0 and metrics["all"].max() < 5.0, (name, metrics["all"].max())

@@ -153,6 +153,7 @@ def test_every_bad_value_stops_in_one_line_before_any_run(fresh_store, fake_sbat
     (["method=tdmpc2", "method.num_pi_trajs=64"], "num_pi_trajs (64) must be below num_samples (64)"),
     (["env.sim_freq=33"], "env.sim_freq (33) must be a multiple of env.control_freq (20)"),
     (["env.haptics.lowpass_hz=60"], "must be below half of env.sim_freq (50 Hz)"),
+    (["env.haptics.observer_gain=150.0"], "env.haptics.observer_gain (150/s) must not exceed env.sim_freq (100)"),
     (["env.sim_backend=physx_cuda"], "env.haptics.source=observer needs the CPU pinocchio model"),
     (["budget.eval_every=100000"], "budget.eval_every (100000) exceeds budget.total_steps (300)"),
     (["+budget.method_overrides.sac.bogus=1"], "budget.method_overrides.sac: bogus not a sac parameter"),
@@ -183,3 +184,7 @@ def test_the_schema_choices_are_the_implementations():
 
     assert set(typing.get_args(schema.Haptics.model_fields["source"].annotation)) - {type(None)} == {
         typing.Literal[tuple(SOURCES)]}  # one Literal of the implemented sources
+    from platform.tasks.haptics import OBSERVER_METHODS
+
+    assert set(typing.get_args(schema.Haptics.model_fields["observer_method"].annotation)) - {type(None)} == {
+        typing.Literal[OBSERVER_METHODS]}

@@ -16,6 +16,8 @@ annotations_in_obs: false # ComplexPeg-Hole only: the object's annotations as an
 haptics:                   # the paper's f_t: the last `window` wrench samples (platform/tasks/haptics.py)
   enabled: true            # false (ablation=haptic) removes the `haptics` key from observations
   source: observer         # observer: from joint torques and the robot model, as a Franka does | ft_sensor
+  observer_method: momentum  # momentum: generalized-momentum observer, tau_ext low-passed at gain K | direct: finite-difference q''
+  observer_gain: 50.0      # K (1/s) of the momentum observer: time constant 1/K = 20 ms, 2 physics steps at 100 Hz
   frame: tcp               # tcp | base: axes the wrench is expressed in (torque about the TCP either way)
   window: 6                # k, samples stacked (newest last); zeros before an episode's first sample
   force_noise_std: 0.0     # N, white Gaussian noise added per sample

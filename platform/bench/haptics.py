@@ -1,6 +1,7 @@
 """Throughput of the haptic stack against raw ManiSkill, and the reset cost before/after the gc fix.
 
     python -m platform.bench.haptics [--steps 600] [--rounds 3] [--resets 20]
+    python -m platform.bench.haptics --accuracy [--per-tier 2]   (platform/bench/haptics_accuracy.py)
 
 Every configuration steps the same random actions; rounds interleave the configurations so that
 machine noise hits them alike. Prints env steps/s (median over rounds) and the ratio to raw.
@@ -49,7 +50,13 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=600)
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--resets", type=int, default=20)
+    parser.add_argument("--accuracy", action="store_true", help="each source against PhysX and the F/T reading")
+    parser.add_argument("--per-tier", type=int, default=2, help="--accuracy: objects per ComplexPeg-Hole tier")
     args = parser.parse_args()
+    if args.accuracy:
+        from platform.bench import haptics_accuracy
+
+        return haptics_accuracy.main(args.per_tier)
 
     from platform.cli import compose
     from platform.tasks import make_env
@@ -70,7 +77,10 @@ def main() -> None:
     configs = {
         "raw PegInsertionSide-v1": raw,
         "stack, haptics off": make_env(compose(["ablation=haptic"]).env),
-        "stack, observer k=6": make_env(compose(["env.haptics.source=observer", "env.haptics.window=6"]).env),
+        "stack, observer momentum k=6": make_env(compose(["env.haptics.source=observer", "env.haptics.window=6",
+                                                          "env.haptics.observer_method=momentum"]).env),
+        "stack, observer direct k=6": make_env(compose(["env.haptics.source=observer", "env.haptics.window=6",
+                                                        "env.haptics.observer_method=direct"]).env),
         "stack, ft_sensor k=6": make_env(compose(["env.haptics.source=ft_sensor", "env.haptics.window=6"]).env),
     }
     actions = np.random.default_rng(0).uniform(-1, 1, (args.steps, 7)).astype(np.float32)

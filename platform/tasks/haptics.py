@@ -41,34 +41,60 @@ def _robot_gravity(base_env) -> np.ndarray:
 
 
 class WrenchObserver:
-    """External wrench from joint torques and the rigid-body model, one CPU env."""
+    """External wrench from joint torques and the rigid-body model, one CPU env.
 
-    def __init__(self, base_env, frame: str):
+    ``method``: ``momentum`` (default), the generalized-momentum observer of torque-controlled
+    arms: r = K (p - p0 - integral of (tau + C^T q' - g + r) dt) with p = M(q) q', so that
+    r' = K (tau_ext - r), a first-order low-pass of the true external joint torque with time
+    constant 1/K (``gain`` K, 1/s); it needs no joint acceleration. ``direct``: tau_ext =
+    M q'' + C q' + g - tau with q'' the finite difference of q' over the physics step, unfiltered.
+    The fingers' joints move in PhysX (the contact solver drives them while they squeeze), so
+    their rates enter the model; ``rigid_gripper`` zeroes them instead, as Franka's model of a
+    rigid load does (the earlier estimate; kept for the accuracy benchmark).
+    """
+
+    def __init__(self, base_env, frame: str, method: str = "momentum", gain: float = 50.0,
+                 rigid_gripper: bool = False):
         if base_env.gpu_sim_enabled:
             raise ValueError("haptics.source=observer needs the CPU pinocchio model; "
                              "with sim_backend=physx_cuda use haptics.source=ft_sensor")
-        self.frame = frame
+        self.frame, self.method, self.gain, self.rigid_gripper = frame, method, gain, rigid_gripper
         self.px = base_env.agent.robot._objs[0]
         self.model = self.px.create_pinocchio_model(gravity=_robot_gravity(base_env).tolist())
         self.tcp = next(link for link in self.px.links if _short(link.name) == "panda_hand_tcp")
         self.child_links = [joint.child_link.index for joint in self.px.active_joints]
         self.n_arm = sum(joint.type.startswith("revolute") for joint in self.px.active_joints)
         self.dt = base_env.scene.px.timestep
+        self.momentum0 = None  # p0, set at the first physics step after the reset
+        self.integral = self.residual = np.zeros(len(self.child_links))
 
     def before_step(self) -> None:
         self.q, self.v = self.px.get_qpos().copy(), self.px.get_qvel().copy()
+        if self.rigid_gripper:
+            self.v[self.n_arm:] = 0.0
+
+    def _measured_torques(self) -> np.ndarray:
+        """Joint torque sensors: the axis (x of the joint frame) component of the incoming torque."""
+        return self.px.get_link_incoming_joint_forces()[self.child_links, 3]
+
+    def _external_torques(self) -> np.ndarray:
+        v_next = self.px.get_qvel().copy()
+        if self.rigid_gripper:
+            v_next[self.n_arm:] = 0.0
+        tau = self._measured_torques()
+        if self.method == "direct":
+            return self.model.compute_inverse_dynamics(self.q, self.v, (v_next - self.v) / self.dt) - tau
+        if self.momentum0 is None:
+            self.momentum0 = self.model.compute_generalized_mass_matrix(self.q) @ self.v
+        momentum = self.model.compute_generalized_mass_matrix(self.px.get_qpos()) @ v_next  # p = M(q) q'
+        coriolis = self.model.compute_coriolis_matrix(self.q, self.v)
+        gravity = self.model.compute_inverse_dynamics(self.q, np.zeros_like(self.v), np.zeros_like(self.v))
+        self.integral = self.integral + (tau + coriolis.T @ self.v - gravity + self.residual) * self.dt
+        self.residual = self.gain * (momentum - self.momentum0 - self.integral)
+        return self.residual
 
     def after_step(self) -> np.ndarray:
-        qacc = (self.px.get_qvel() - self.v) / self.dt
-        # The gripper counts as a rigid load, as in Franka's model: finger joint rates (which
-        # PhysX's contact solver jitters while squeezing) do not enter the arm's dynamics.
-        qvel = self.v.copy()
-        qvel[self.n_arm:] = 0.0
-        qacc[self.n_arm:] = 0.0
-        tau_model = self.model.compute_inverse_dynamics(self.q, qvel, qacc)
-        # Joint torque sensors: the axis (x of the joint frame) component of the incoming torque.
-        tau_measured = self.px.get_link_incoming_joint_forces()[self.child_links, 3]
-        tau_ext = (tau_model - tau_measured)[: self.n_arm]
+        tau_ext = self._external_torques()[: self.n_arm]
         jac = self.model.compute_single_link_local_jacobian(self.q, self.tcp.index)[:, : self.n_arm]
         wrench = np.linalg.solve(jac @ jac.T, jac @ tau_ext)  # least squares of tau_ext = J^T F
         if self.frame == "base":
@@ -143,6 +169,14 @@ class WristFTSensor:
 
 
 SOURCES = {"observer": WrenchObserver, "ft_sensor": WristFTSensor}
+OBSERVER_METHODS = ("momentum", "direct")
+
+
+def make_source(base_env, cfg):
+    """The configured wrench source (platform/schema.py checked its values)."""
+    if cfg.source == "observer":
+        return WrenchObserver(base_env, cfg.frame, cfg.observer_method, cfg.observer_gain)
+    return WristFTSensor(base_env, cfg.frame)
 
 
 class HapticStream:
@@ -161,6 +195,7 @@ class HapticStream:
         self.bias = torch.tensor(list(cfg.bias), dtype=torch.float32, device=device)
         dt = 1.0 / base_env.sim_freq
         self.alpha = 1.0 - np.exp(-2 * np.pi * cfg.lowpass_hz * dt) if cfg.lowpass_hz else 1.0
+        self.biased, self.noisy = any(cfg.bias), bool(cfg.force_noise_std or cfg.torque_noise_std)  # per-step checks
         self.generator = torch.Generator(device=device)
         self.window = torch.zeros(base_env.num_envs, cfg.window, 6, device=device)
         self.filtered = torch.zeros(base_env.num_envs, 6, device=device)
@@ -185,7 +220,7 @@ class HapticStream:
 
     def reset(self, seed: int | None, env_mask: torch.Tensor | None = None) -> None:
         """After the env's reset: rebind to the (possibly rebuilt) scene and clear the window."""
-        self.source = SOURCES[self.cfg.source](self.env, self.cfg.frame)  # handles go stale on reconfigure
+        self.source = make_source(self.env, self.cfg)  # handles go stale on reconfigure
         if seed is not None:
             self.generator.manual_seed(int(seed))
         mask = slice(None) if env_mask is None else env_mask
@@ -194,12 +229,14 @@ class HapticStream:
 
     def _push(self, wrench) -> None:
         wrench = torch.as_tensor(wrench, dtype=torch.float32, device=self.window.device).reshape(-1, 6)
-        wrench = wrench + self.bias
-        if self.noise_std.any():
+        if self.biased:
+            wrench = wrench + self.bias
+        if self.noisy:
             noise = torch.randn(wrench.shape, generator=self.generator, device=wrench.device)
             wrench = wrench + noise * self.noise_std
-        # First-order low-pass; a fresh episode starts the filter at its first sample.
-        self.filtered = torch.where(self.fresh[:, None], wrench, self.filtered + self.alpha * (wrench - self.filtered))
-        self.fresh[:] = False
+        if self.alpha < 1.0:  # first-order low-pass; a fresh episode starts the filter at its first sample
+            wrench = torch.where(self.fresh[:, None], wrench, self.filtered + self.alpha * (wrench - self.filtered))
+            self.fresh[:] = False
+        self.filtered = wrench
         self.window = torch.roll(self.window, shifts=-1, dims=1)
-        self.window[:, -1] = self.filtered
+        self.window[:, -1] = wrench

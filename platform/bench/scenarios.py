@@ -1,4 +1,5 @@
-"""Scripted, privileged-state scenes on PegInsertionSide-v1 for the haptics tests."""
+"""Scripted, privileged-state scenes on PegInsertionSide-v1 and ComplexPegHole-v1, for the haptics
+tests and the accuracy benchmark (python -m platform.bench.haptics --accuracy)."""
 from __future__ import annotations
 
 import numpy as np

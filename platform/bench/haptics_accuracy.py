@@ -1,0 +1,219 @@
+"""``python -m platform.bench.haptics --accuracy``: how close each wrench source is to the truth, all
+read at every physics step of the same scripted episodes on ComplexPegHole-v1.
+
+Per object (fixed dataset rows, one reset seed each), two scenes (platform/bench/scenarios.py):
+- push: the grasped peg is pushed along its axis against the block's face beside the hole. Truth:
+  PhysX's peg-box contact force (normal impulses / dt). Reported: the ratio of the source's
+  force along the normal (its pre-contact mean removed) to PhysX's, median over the contact
+  samples; the onset delay in physics steps (first step over 2 N, PhysX vs source); and, per TCP
+  axis, the RMS difference and correlation with the ideal F/T reading while in contact.
+- free: the grasped peg is carried through a smooth motion that touches nothing. Truth: the
+  held peg's weight. Reported: | |F| - m g | (mean, 95th percentile, max) at low acceleration
+  (the peg's centre of mass under 1 m/s^2) and at all, spikes above 5 N, and the largest
+  per-episode mean of |F| - m g (a bias).
+- finger: a known 5 N force on the open left finger, along its joint axis (TCP y) and across it
+  (TCP z), the arm still. Truth: 5 N on that axis.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+SPIKE_N = 5.0
+ONSET_N = 2.0
+LOW_ACCELERATION = 1.0  # m/s^2
+AXES = ("Fx", "Fy", "Fz", "Tx", "Ty", "Tz")
+
+
+def variants(base_env) -> dict:
+    """The sources compared, built on one env's current scene (rebuilt after each reset)."""
+    from platform.tasks.haptics import WrenchObserver, WristFTSensor
+
+    return {  # the first is the estimate before the momentum observer
+        "direct, rigid gripper": WrenchObserver(base_env, "tcp", "direct", rigid_gripper=True),
+        "direct": WrenchObserver(base_env, "tcp", "direct"),
+        "momentum K=100": WrenchObserver(base_env, "tcp", "momentum", 100.0),
+        "momentum K=50, rigid gripper": WrenchObserver(base_env, "tcp", "momentum", 50.0, rigid_gripper=True),
+        "momentum K=50": WrenchObserver(base_env, "tcp", "momentum", 50.0),
+        "momentum K=25": WrenchObserver(base_env, "tcp", "momentum", 25.0),
+        "ft_sensor": WristFTSensor(base_env, "tcp"),
+    }
+
+
+class Recorder:
+    """Reads every source, PhysX's peg-box contact force and the peg's state at each physics step."""
+
+    def __init__(self, env):
+        self.env, self.base = env, env.unwrapped
+        self.sources, self.rows = {}, []
+        before, after = self.base._before_simulation_step, self.base._after_simulation_step
+
+        def before_step():
+            before()
+            for source in self.sources.values():
+                source.before_step()
+
+        def after_step():
+            after()
+            if self.sources:
+                self.rows.append(self._sample())
+
+        self.base._before_simulation_step, self.base._after_simulation_step = before_step, after_step
+
+    def start(self) -> None:
+        """From the next physics step on (sources built now, so each observer starts from rest here)."""
+        self.sources, self.rows = variants(self.base), []
+        self.peg_velocity = self._peg().linear_velocity.copy()
+
+    def _peg(self):
+        from platform.bench.scenarios import _body
+
+        return _body(self.base.peg._objs[0])
+
+    def _sample(self) -> dict:
+        from platform.bench.scenarios import link
+
+        tcp = link(self.base, "panda_hand_tcp").entity_pose.to_transformation_matrix()[:3, :3]
+        contact = self.base.scene.get_pairwise_contact_forces(self.base.peg, self.base.box).numpy()[0]
+        velocity = self._peg().linear_velocity.copy()
+        acceleration = (velocity - self.peg_velocity) / self.base.scene.px.timestep
+        self.peg_velocity = velocity
+        readings = {name: np.asarray(source.after_step(), dtype=np.float64).reshape(6)
+                    for name, source in self.sources.items()}
+        # The box pushes the peg; the peg passes that on to the hand: the force on the hand, TCP axes.
+        return {"readings": readings, "contact": tcp.T @ contact, "acceleration": float(np.linalg.norm(acceleration)),
+                "any_contact": bool(np.linalg.norm(contact) > 0)}
+
+    def series(self, name: str) -> np.ndarray:
+        return np.array([row["readings"][name] for row in self.rows])
+
+
+def push_episode(env, seed: int):
+    """Grasp, then push the peg head against the block face 3 cm ahead, 14 control steps."""
+    from platform.bench.scenarios import grasp_peg, place_wall_ahead
+
+    recorder = Recorder(env)
+    grasp_peg(env, seed=seed, settle_steps=3)
+    axis = place_wall_ahead(env, gap=0.03)
+    recorder.start()
+    push = np.concatenate([0.2 * axis, [0, 0, 0, -1]]).astype(np.float32)
+    for _ in range(14):
+        env.step(push)
+    return recorder
+
+
+def free_episode(env, seed: int):
+    """Grasp, then 30 control steps of smooth motion away from everything."""
+    import sapien
+
+    from platform.bench.scenarios import grasp_peg, sine_motion
+
+    recorder = Recorder(env)
+    grasp_peg(env, seed=seed, settle_steps=3)
+    env.unwrapped.box._objs[0].set_pose(sapien.Pose([2.0, 2.0, 0.5]))  # out of reach: nothing to touch
+    recorder.start()
+    for t in range(30):
+        env.step(sine_motion(t, scale=0.2))
+    return recorder
+
+
+def finger_load_episode(env, axis: int, newtons: float = 5.0):
+    """A known force on the open left finger, along TCP axis ``axis`` (1: the finger's own joint
+    axis, where it rests on its limit; 2: across it), the arm holding still, 6 control steps."""
+    from platform.bench.scenarios import link
+
+    recorder = Recorder(env)
+    env.reset(seed=0)
+    base = env.unwrapped
+    previous = base._before_simulation_step
+    direction = np.eye(3)[axis] * newtons
+
+    def load():
+        previous()
+        rot = link(base, "panda_hand_tcp").entity_pose.to_transformation_matrix()[:3, :3]
+        finger = link(base, "panda_leftfinger")
+        finger.add_force_at_point((rot @ direction).astype(np.float32), finger.entity_pose.p)
+
+    recorder.start()
+    base._before_simulation_step = load
+    for _ in range(6):
+        env.step(np.array([0, 0, 0, 0, 0, 0, 1], dtype=np.float32))
+    base._before_simulation_step = previous
+    return recorder
+
+
+def push_metrics(recorder, name: str) -> dict:
+    contact = np.array([row["contact"] for row in recorder.rows])
+    normal_truth = np.linalg.norm(contact, axis=1)
+    touching = normal_truth > SPIKE_N
+    if not touching.any():
+        return {}
+    first = int(np.argmax(normal_truth > ONSET_N))
+    normal = contact[touching].mean(axis=0) / np.linalg.norm(contact[touching].mean(axis=0))
+    force = recorder.series(name)[:, :3]
+    baseline = force[:max(first, 1)].mean(axis=0)  # the held peg's weight before the contact
+    along = (force - baseline) @ normal
+    onset = int(np.argmax(along > ONSET_N)) if (along > ONSET_N).any() else len(along)
+    ft = recorder.series("ft_sensor")
+    diff = recorder.series(name)[touching] - ft[touching]
+    corr = [np.corrcoef(recorder.series(name)[touching][:, i], ft[touching][:, i])[0, 1] for i in range(6)]
+    return {"ratio": float(np.median(along[touching] / normal_truth[touching])), "onset": onset - first,
+            "rms": np.sqrt((diff ** 2).mean(axis=0)), "corr": np.array(corr)}
+
+
+def free_metrics(recorder, name: str, weight: float) -> dict:
+    magnitude = np.linalg.norm(recorder.series(name)[:, :3], axis=1)
+    deviation = np.abs(magnitude - weight)
+    low = np.array([row["acceleration"] for row in recorder.rows]) < LOW_ACCELERATION
+    quiet = ~np.array([row["any_contact"] for row in recorder.rows])
+    return {"low": deviation[low], "all": deviation, "spikes": int((deviation[quiet] > SPIKE_N).sum()),
+            "bias": float(np.mean(magnitude - weight))}
+
+
+def main(per_tier: int = 2) -> None:
+    from platform.bench.scenarios import haptic_env, peg_mass
+    from platform.curriculum import BUCKETS as TIERS
+
+    push, free, names, objects = {}, {}, [], []
+    for tier in TIERS:
+        env = haptic_env("env=complex_peg_hole", f"env.task_kwargs.tier={tier}", "env.task_kwargs.dataset_size=300",
+                         "env.haptics.enabled=false")
+        for seed in range(per_tier):
+            recorder = push_episode(env, seed)
+            names = list(recorder.sources)
+            objects.append(f"{tier} #{int(env.unwrapped.rows[0].object_id)}")
+            for name in names:
+                push.setdefault(name, []).append(push_metrics(recorder, name))
+            recorder = free_episode(env, seed)
+            weight = peg_mass(env) * 9.81
+            for name in names:
+                free.setdefault(name, []).append(free_metrics(recorder, name, weight))
+        env.close()
+    env = haptic_env("env.haptics.enabled=false")  # PegInsertionSide-v1: the finger loads need no object
+    finger = {axis: finger_load_episode(env, axis) for axis in (1, 2)}
+    pushed = [i for i, m in enumerate(push[names[0]]) if m]
+    print(f"ComplexPegHole-v1 objects {', '.join(objects)} (reset seeds 0..{per_tier - 1} per tier, dataset_size=300); "
+          f"every physics step at 100 Hz; push contact reached on {len(pushed)} of {len(objects)}")
+    print("| metric | " + " | ".join(names) + " |\n|" + "---|" * (len(names) + 1))
+
+    def row(label, values):
+        print(f"| {label} | " + " | ".join(values) + " |")
+
+    contact = {n: [push[n][i] for i in pushed] for n in names}
+    row("push: along normal / PhysX, median of objects", [f"{np.median([m['ratio'] for m in contact[n]]):.3f}"
+                                                          for n in names])
+    row("push: onset delay (physics steps), max", [f"{max(m['onset'] for m in contact[n])}" for n in names])
+    for i, axis in enumerate(AXES):
+        row(f"push: {axis} RMS vs F/T ({'N' if i < 3 else 'N m'})",
+            [f"{np.mean([m['rms'][i] for m in contact[n]]):.2f}" for n in names])
+    for i, axis in enumerate(AXES):
+        row(f"push: {axis} correlation with F/T", [f"{np.mean([m['corr'][i] for m in contact[n]]):.2f}" for n in names])
+    for scope in ("low", "all"):
+        for stat, fn in (("mean", np.mean), ("p95", lambda v: np.percentile(v, 95)), ("max", np.max)):
+            row(f"free, {scope} accelerations: abs(abs(F) - mg) {stat} (N)",
+                [f"{fn(np.concatenate([m[scope] for m in free[n]])):.2f}" for n in names])
+    row(f"free: samples > {SPIKE_N:g} N off the weight, no contact",
+        [f"{sum(m['spikes'] for m in free[n])}" for n in names])
+    row("free: largest per-episode bias (N)", [f"{max(abs(m['bias']) for m in free[n]):.2f}" for n in names])
+    for axis, label in ((1, "Fy, along the finger's joint axis"), (2, "Fz, across it")):
+        row(f"5 N on a finger, {label}: reading (N)",
+            [f"{finger[axis].series(n)[-1, axis]:.2f}" for n in names])
