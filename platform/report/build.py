@@ -134,7 +134,7 @@ def report(experiments: list[str] | None, uri: str, out: Path, reps: int) -> lis
         finished = table[table.used]
         if finished.empty:
             if experiments:
-                launch = design.launch if design else "python -m platform.run"
+                launch = (design or Design).launch  # an MLflow experiment without a design: the default
                 counts = table.status.value_counts().to_dict()
                 raise ReportError(f"experiment '{name}' has no finished run in {uri} ({counts or 'no runs'}); "
                                   f"launch it: {launch} (budget=smoke for a dry run)")

@@ -39,9 +39,8 @@ class Design:
     title: str
     rows: list[Row]
     seeds: int
-    declared: bool
-    mlflow_experiment: str = ""
-    launch: str = ""  # the command that launches it
+    mlflow_experiment: str
+    launch: str = "python -m platform.run"  # the command that launches it
 
 
 def declared_experiments() -> list[str]:
@@ -82,8 +81,7 @@ def declared_design(name: str) -> Design:
     cfg = compose([f"+experiment={name}"])
     exp = cfg.experiment
     rows = make_rows([(m, a) for m in exp.methods for a in exp.ablations])
-    return Design(exp.name, exp.figure, exp.title, rows, int(exp.seeds), declared=True,
-                  mlflow_experiment=cfg.tracking.experiment,
+    return Design(exp.name, exp.figure, exp.title, rows, int(exp.seeds), mlflow_experiment=cfg.tracking.experiment,
                   launch=f"python -m platform.run -m +experiment={name}")
 
 
@@ -91,8 +89,8 @@ def adhoc_design(mlflow_experiment: str, runs: pd.DataFrame) -> Design:
     pairs = list(dict.fromkeys(zip(runs.method, runs.ablation)))
     pairs.sort(key=lambda p: (list(METHODS).index(p[0]) if p[0] in METHODS else len(METHODS), p[1] != "none", p[1]))
     seeds = int(runs[runs.status == "FINISHED"].groupby(["method", "ablation"]).seed.nunique().max())
-    return Design(mlflow_experiment, "", mlflow_experiment, make_rows(pairs), seeds, declared=False,
-                  mlflow_experiment=mlflow_experiment, launch="python -m platform.run -m ...")
+    return Design(mlflow_experiment, "", mlflow_experiment, make_rows(pairs), seeds,
+                  mlflow_experiment=mlflow_experiment)
 
 
 @dataclass
