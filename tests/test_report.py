@@ -213,6 +213,7 @@ def _report(*args) -> subprocess.CompletedProcess:
     ([], "no finished run in any experiment"),
     (["--tracking-uri", "http://127.0.0.1:9"], "MLflow server http://127.0.0.1:9 is unreachable"),
     (["--tracking-uri", "sqlite:///{tmp}/missing/mlflow.db"], "no MLflow store at {tmp}/missing/mlflow.db"),
+    (["--bootstrap-reps", "0"], "--bootstrap-reps must be at least 1 (got 0)"),
 ])
 def test_bad_input_stops_in_one_line(tmp_path, args, message):
     MlflowClient(sqlite_uri(tmp_path / "empty.db")).search_experiments()  # an existing store without runs

@@ -163,6 +163,10 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT)
     parser.add_argument("--bootstrap-reps", type=int, default=2000, help="stratified-bootstrap resamples")
     args = parser.parse_args(argv)
+    if args.bootstrap_reps < 1:
+        print(f"error: --bootstrap-reps must be at least 1 (got {args.bootstrap_reps}); the default is 2000",
+              file=sys.stderr)
+        raise SystemExit(2)
     uri = tracking.resolve_uri(args.tracking_uri)
     started = time.perf_counter()
     try:
