@@ -5,6 +5,9 @@ PY := $(VENV)/bin/python
 PYTHON ?= python3
 INSTALLED := $(VENV)/.installed
 SYSTEM_OK := $(VENV)/.system-ok
+# make run's job: SAC on the CPU insertion tier, ~10 min on 2 cores (README "CPU tier"); RUN_ARGS
+# replaces it, ARGS adds to it (e.g. ARGS=resume=never).
+RUN_ARGS ?= env=insertion method=sac budget=cpu_tier
 FIGURE_ARGS := $(if $(EXPERIMENT),--experiment $(EXPERIMENT)) $(if $(TRACKING_URI),--tracking-uri $(TRACKING_URI)) $(if $(OUT),--out $(OUT))
 
 .PHONY: setup run test figures ui clean
@@ -21,7 +24,7 @@ $(SYSTEM_OK): $(INSTALLED) platform/setup_system.sh
 	touch $@
 
 run: setup
-	$(PY) -m platform.run $(ARGS)
+	$(PY) -m platform.run $(RUN_ARGS) $(ARGS)
 
 test: setup
 	$(PY) -m pytest -q $(PYTEST_ARGS)

@@ -326,6 +326,12 @@ def preflight(argv: list[str]) -> list[str]:
             tracking.check_reachable(uri)
             checked_uris.add(uri)
         configs.append(cfg)
+    from platform.launch import outside_design
+
+    outside = sum(outside_design(cfg) for cfg in configs)
+    if outside:
+        print(f"preflight: {outside} of {len(configs)} jobs of the sweep (methods x ablations) are outside the "
+              "experiment's design (experiment.ablations_of): they end at once, without a run", file=sys.stderr)
     # Every job is valid: now look up which have runs to skip or continue.
     runs_by_experiment, commit = {}, tracking.git_commit()
     plan = {"new": 0, "resume": 0, "finished": 0}

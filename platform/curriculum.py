@@ -29,7 +29,8 @@ from dataclasses import dataclass
 import numpy as np
 
 BUCKETS = ("easy", "medium", "hard")
-CURRICULUM_ENVS = {"ComplexPegHole-v1": ("geometry", "perturbation"), "PegInsertionSide-v1": ("perturbation",)}
+CURRICULUM_ENVS = {"ComplexPegHole-v1": ("geometry", "perturbation"), "ComplexPegInsertion-v1": ("geometry", "perturbation"),
+                   "PegInsertionSide-v1": ("perturbation",)}
 
 
 def curriculum_enabled(cfg) -> bool:

@@ -41,13 +41,28 @@ def _sweep_batch(launcher: str, max_parallel, torch_threads):
     return parallelism(launcher, max_parallel, torch_threads)[0] if launcher in PARALLEL_LAUNCHERS else None
 
 
+def experiment_pairs(experiment) -> list[tuple[str, str]]:
+    """The (method, ablation) pairs an experiment declares, in its order: its ablations for each
+    method, or the method's own list in ``ablations_of`` (a baseline without the curriculum ablation)."""
+    per_method = experiment.get("ablations_of") or {}
+    return [(m, a) for m in experiment.methods for a in per_method.get(m, experiment.ablations)]
+
+
+def outside_design(cfg) -> bool:
+    """True for a job of an experiment's sweep (methods x ablations) that its design leaves out."""
+    experiment = cfg.get("experiment")
+    return experiment is not None and (cfg.method.name, cfg.ablation.name) not in experiment_pairs(experiment)
+
+
 def experiment_matrix(experiment) -> dict[str, str]:
     """An experiment's jobs (conf/experiment/) as Hydra sweep parameters: its methods that exist
-    (the others are reported missing by ``make figures``), its ablations, seeds 0..seeds-1."""
+    (the others are reported missing by ``make figures``), its ablations, seeds 0..seeds-1. A sweep is
+    a product: the jobs of pairs outside ``experiment_pairs`` start, log nothing and end (``outside_design``)."""
     from agents import AGENTS
 
     methods = [m for m in experiment.methods if m in AGENTS]
-    return {"method": ",".join(methods), "ablation": ",".join(experiment.ablations),
+    ablations = list(dict.fromkeys(a for _, a in experiment_pairs(experiment)))
+    return {"method": ",".join(methods), "ablation": ",".join(ablations),
             "seed": ",".join(str(s) for s in range(experiment.seeds))}
 
 

@@ -48,6 +48,10 @@ def _log_traceback() -> str:
 def main(cfg: DictConfig) -> float:
     hydra_cfg = HydraConfig.get()
     launcher = hydra_cfg.runtime.choices.get("hydra/launcher", "basic")
+    if launch.outside_design(cfg):
+        log.info("%s with ablation %s is not in experiment %s's design: nothing to run", cfg.method.name,
+                 cfg.ablation.name, cfg.experiment.name)
+        return float("nan")
     cli.apply_budget(cfg, hydra_cfg.overrides.task)
     cli.check_job(cfg, hydra_cfg.runtime.choices)  # a job started without the preflight (a requeued one) too
     _, threads = launch.parallelism(launcher, cfg.launch.max_parallel, cfg.torch_threads)

@@ -53,7 +53,17 @@ class ComplexPegHoleKwargs(Group):
     object_ids: Annotated[list[NonNegativeInt], Field(min_length=1)] | None
 
 
-TASK_KWARGS = {"ComplexPegHole-v1": ComplexPegHoleKwargs}  # envs whose task_kwargs have a schema
+class ComplexPegInsertionKwargs(ComplexPegHoleKwargs):
+    standoff: Positive
+    max_offset: NonNegative
+    max_tilt_deg: NonNegative
+    max_roll_deg: NonNegative
+    pos_scale: Positive
+    rot_scale: Positive
+
+
+# envs whose task_kwargs have a schema; both hold ComplexPeg-Hole objects (annotations, tiers)
+TASK_KWARGS = {"ComplexPegHole-v1": ComplexPegHoleKwargs, "ComplexPegInsertion-v1": ComplexPegInsertionKwargs}
 
 
 class Env(Group):
@@ -73,6 +83,7 @@ class Env(Group):
     render_backend: Literal["auto", "cpu", "gpu"] | None = None
     task_kwargs: dict = {}
     annotations_in_obs: bool = False
+    finger_coupling: Literal["tendon", "drives"] | None = None
     haptics: Haptics | None = None
 
     @model_validator(mode="after")
@@ -90,8 +101,12 @@ class Env(Group):
         if h and h.source == "observer" and self.sim_backend == "physx_cuda":
             raise ValueError("env.haptics.source=observer needs the CPU pinocchio model; with "
                              "env.sim_backend=physx_cuda use env.haptics.source=ft_sensor")
-        if self.annotations_in_obs and self.id != "ComplexPegHole-v1":
-            raise ValueError(f"env.annotations_in_obs=true needs ComplexPegHole-v1, not {self.id}")
+        if self.finger_coupling == "drives" and self.id not in CURRICULUM_ENVS:
+            raise ValueError(f"env.finger_coupling=drives exists on the peg tasks ({', '.join(CURRICULUM_ENVS)}), "
+                             f"not on {self.id}; set env.finger_coupling=tendon")
+        if self.annotations_in_obs and self.id not in TASK_KWARGS:
+            raise ValueError(f"env.annotations_in_obs=true needs ComplexPeg-Hole objects ({', '.join(TASK_KWARGS)}), "
+                             f"not {self.id}")
         if self.id in TASK_KWARGS:
             try:
                 TASK_KWARGS[self.id].model_validate(self.task_kwargs)
@@ -137,12 +152,16 @@ class Experiment(Group):
     title: str
     methods: Annotated[list[Literal[tuple(METHOD_STYLES)]], Field(min_length=1)]
     ablations: Annotated[list[str], Field(min_length=1)]
+    ablations_of: dict[str, Annotated[list[str], Field(min_length=1)]] = {}  # per method, instead of ablations
     seeds: PositiveInt
 
     @model_validator(mode="after")
     def _consistent(self):
         known = sorted(p.stem for p in (CONF_DIR / "ablation").glob("*.yaml"))
-        unknown = [a for a in self.ablations if a not in known]
+        strays = [m for m in self.ablations_of if m not in self.methods]
+        if strays:
+            raise ValueError(f"experiment.ablations_of: {', '.join(strays)} not in experiment.methods")
+        unknown = [a for a in [*self.ablations, *(a for v in self.ablations_of.values() for a in v)] if a not in known]
         if unknown:
             raise ValueError(f"experiment.ablations: {', '.join(unknown)} not in conf/ablation/ "
                              f"(known: {', '.join(known)})")

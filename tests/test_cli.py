@@ -71,7 +71,8 @@ def _all_runs(client):
     (["launch.max_jobs=0"], "launch.max_jobs=0: Input should be greater than or equal to 1"),
     (["torch_threads=0"], "torch_threads=0: Input should be greater than or equal to 1"),
     (["resume=sometimes"], "resume='sometimes': Input should be 'auto' or 'never'"),
-    (["env=push_cube", "curriculum.enabled=true"], "the curriculum needs ComplexPegHole-v1 or PegInsertionSide-v1"),
+    (["env=push_cube", "curriculum.enabled=true"], "the curriculum needs ComplexPegHole-v1 or ComplexPegInsertion-v1 or"),
+    (["env=push_cube", "env.finger_coupling=drives"], "env.finger_coupling=drives exists on the peg tasks"),
     (["curriculum.thresholds=[0.7]"], "curriculum.thresholds needs 2 values"),
     (["curriculum=nonexistent"], "unknown curriculum"),
     (["env.haptics.source=bogus"], "env.haptics.source='bogus': Input should be 'observer' or 'ft_sensor' "

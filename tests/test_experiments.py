@@ -60,10 +60,11 @@ def test_the_command_line_narrows_the_declared_matrix(uri):
 
 @pytest.mark.parametrize("argv, message", [
     (["experiment=fig6_ablations"], "write +experiment=fig6_ablations"),
-    (["+experiment=fig99"], "unknown experiment 'fig99': choose one of fig4_complex_peg_hole, fig5_peg_insertion_side"),
+    (["+experiment=fig99"], "unknown experiment 'fig99': choose one of cpu_claims, fig4_complex_peg_hole, fig5_peg_insertion_side"),
     (["+experiment=fig6_ablations", "experiment.ablations=[none,nope]"], "nope not in conf/ablation/"),
     (["+experiment=fig6_ablations", "experiment.methods=[modem]"], "none of modem is implemented yet"),
     (["+experiment=fig6_ablations", "experiment.seeds=0"], "experiment.seeds=0"),
+    (["+experiment=cpu_claims", "+experiment.ablations_of.ppo=[none]"], "ppo not in experiment.methods"),
 ])
 def test_bad_experiments_stop_in_the_preflight(uri, argv, message):
     with pytest.raises(cli.UsageError, match=message.replace("+", r"\+").replace("[", r"\[")):
@@ -81,3 +82,28 @@ def test_the_users_own_ablation_sweep_is_unchanged(uri):
     assert len(job_list) == 10 and values(job_list, "ablation") == {"haptic", "curriculum"}
     cfg, _, _ = cli.compose_job(job_list[0])
     assert "experiment" not in cfg and cfg.tracking.experiment == "peg_insertion_side"
+
+
+def test_cpu_claims_runs_five_variants_and_its_jobs_outside_the_design_log_nothing(uri, tmp_path):
+    import mlflow
+
+    from platform.launch import outside_design
+    from platform.report.data import declared_design
+    from tests.helpers import run_platform
+
+    _, job_list = jobs(["+experiment=cpu_claims", "budget=smoke", f"tracking.uri={uri}"])
+    configs = [cli.compose_job(job)[0] for job in job_list]
+    inside = {(c.method.name, c.ablation.name) for c in configs if not outside_design(c)}
+    assert inside == {("cgthwm", "none"), ("cgthwm", "haptic"), ("cgthwm", "curriculum"), ("tdmpc2", "none"),
+                      ("sac", "none")}
+    assert len(configs) == 27 and sum(outside_design(c) for c in configs) == 12  # 3 methods x 3 ablations x 3 seeds
+    assert {c.env.id for c in configs} == {"ComplexPegInsertion-v1"}
+    assert [(r.method, r.ablation) for r in declared_design("cpu_claims").rows] == [
+        ("cgthwm", "none"), ("cgthwm", "haptic"), ("cgthwm", "curriculum"), ("tdmpc2", "none"), ("sac", "none")]
+    result = run_platform("+experiment=cpu_claims", "method=sac", "ablation=haptic", "seed=0", "budget=smoke",
+                          f"tracking.uri={uri}", timeout=300)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert "not in experiment cpu_claims's design" in result.stderr + result.stdout
+    client = mlflow.tracking.MlflowClient(uri)
+    experiment = client.get_experiment_by_name("cpu_claims")
+    assert experiment is None or not client.search_runs([experiment.experiment_id])

@@ -233,3 +233,31 @@ def test_free_motion_reads_the_held_pegs_weight_for_every_source_and_method():
         assert len(metrics["low"]) > 20, name
         assert np.percentile(metrics["low"], 95) < 1.0, (name, np.percentile(metrics["low"], 95))
         assert metrics["spikes"] == 0 and metrics["all"].max() < 5.0, (name, metrics["all"].max())
+
+
+@pytest.mark.parametrize("link_name, axis", [("panda_leftfinger", 1), ("panda_leftfinger", 2), ("panda_hand", 1)])
+def test_a_known_load_on_a_finger_or_the_hand_is_read_in_full_by_every_source(link_name, axis):
+    """With the fingers coupled by their drives (the peg tasks' default) every source reads 5 N on a
+    finger along its own joint axis; with ManiSkill's PhysX tendon, which PhysX's reported joint
+    forces leave out, the F/T sensor reads 1.2 N of it and the observer 5.8 N plus 2.7 N sideways."""
+    from platform.bench.haptics_accuracy import known_load_episode
+
+    env = haptic_env("ablation=haptic")
+    recorder, truth = known_load_episode(env, link_name, axis)
+    for name in recorder.sources:
+        reading = recorder.series(name)[-1]
+        np.testing.assert_allclose(reading[:3], truth[:3], atol=0.05, err_msg=name)
+        np.testing.assert_allclose(reading[3:], truth[3:], atol=0.01, err_msg=name)
+
+
+def test_finger_coupling_is_configurable_and_either_closes_both_fingers_together():
+    tendon = make_env(compose(["ablation=haptic", "env.finger_coupling=tendon"]).env)
+    drives = make_env(compose(["ablation=haptic"]).env)
+    assert tendon.unwrapped.finger_coupling == "tendon" and drives.unwrapped.finger_coupling == "drives"
+    # A closing grip moves both fingers together either way (the mimic controller's one target).
+    for env in (tendon, drives):
+        env.reset(seed=0)
+        for _ in range(5):
+            obs, *_ = env.step(np.array([0, 0, 0, 0, 0, 0, -1], dtype=np.float32))
+        qpos = obs["state"][:9]
+        assert abs(qpos[7] - qpos[8]) < 1e-3 and qpos[7] < 0.03

@@ -11,12 +11,15 @@ sim_backend: physx_cpu     # physx_cuda for GPU-batched simulation
 render_backend: auto       # auto: gpu when CUDA is available, else cpu (Mesa lavapipe)
 eval_seed: 1000000         # evaluation episode i resets with seed eval_seed + i, in every run
 task_kwargs: {}           # extra keyword arguments for the ManiSkill env
+finger_coupling: drives    # drives: the fingers share one drive target | tendon: ManiSkill's Panda, whose PhysX
+                           # finger tendon every haptic source misreads (platform/tasks/peg_insertion.py)
 annotations_in_obs: false # ComplexPeg-Hole only: the object's annotations as an observation key (the curriculum reads them from info)
 
 haptics:                   # the paper's f_t: the last `window` wrench samples (platform/tasks/haptics.py)
   enabled: true            # false (ablation=haptic) removes the `haptics` key from observations
   source: observer         # observer: from joint torques and the robot model, as a Franka does | ft_sensor
-  observer_method: momentum  # momentum: generalized-momentum observer, tau_ext low-passed at gain K | direct: finite-difference q''
+  observer_method: direct  # direct: q'' from PhysX's exact finite difference, unfiltered | momentum: generalized-momentum
+                           # observer, tau_ext low-passed at gain K (20 ms late on impacts; README, Haptics)
   observer_gain: 50.0      # K (1/s) of the momentum observer: time constant 1/K = 20 ms, 2 physics steps at 100 Hz
   frame: tcp               # tcp | base: axes the wrench is expressed in (torque about the TCP either way)
   window: 6                # k, samples stacked (newest last); zeros before an episode's first sample

@@ -7,5 +7,6 @@ defaults:
 name: push_cube
 id: PushCube-v1
 max_episode_steps: 50      # ManiSkill's default for PushCube-v1
+finger_coupling: tendon    # ManiSkill's Panda as shipped (the drives variant exists on the peg tasks only)
 haptics:
   enabled: false           # a push, not a contact-rich insertion: state only

@@ -1,4 +1,5 @@
-"""Throughput of the haptic stack against raw ManiSkill, and the reset cost before/after the gc fix.
+"""Throughput of the haptic stack and of the insertion tier against raw ManiSkill, and the reset cost
+before/after the gc fix.
 
     python -m platform.bench.haptics [--steps 600] [--rounds 3] [--resets 20]
     python -m platform.bench.haptics --accuracy [--per-tier 2]   (platform/bench/haptics_accuracy.py)
@@ -82,6 +83,9 @@ def main() -> None:
         "stack, observer direct k=6": make_env(compose(["env.haptics.source=observer", "env.haptics.window=6",
                                                         "env.haptics.observer_method=direct"]).env),
         "stack, ft_sensor k=6": make_env(compose(["env.haptics.source=ft_sensor", "env.haptics.window=6"]).env),
+        # The CPU tier: numpy reward, observation and success; 50-step episodes, resets included.
+        "insertion tier, observer k=6": make_env(compose(["env=insertion", "env.haptics.source=observer",
+                                                          "env.haptics.window=6"]).env),
     }
     actions = np.random.default_rng(0).uniform(-1, 1, (args.steps, 7)).astype(np.float32)
     rates = {name: [] for name in configs}

@@ -11,8 +11,12 @@ Per object (fixed dataset rows, one reset seed each), two scenes (platform/bench
   held peg's weight. Reported: | |F| - m g | (mean, 95th percentile, max) at low acceleration
   (the peg's centre of mass under 1 m/s^2) and at all, spikes above 5 N, and the largest
   per-episode mean of |F| - m g (a bias).
-- finger: a known 5 N force on the open left finger, along its joint axis (TCP y) and across it
-  (TCP z), the arm still. Truth: 5 N on that axis.
+- known loads: 5 N on the hand at the TCP and on the open left finger, along the finger's joint
+  axis (TCP y) and across it (TCP z), the arm still. Truth: that force, and its torque about the TCP.
+
+Everything runs once per ``env.finger_coupling`` (platform/tasks/peg_insertion.py): ``tendon``, the
+Panda as ManiSkill ships it, whose finger tendon PhysX's reported joint forces leave out, and
+``drives`` (the default), the same robot without it.
 """
 from __future__ import annotations
 
@@ -22,6 +26,7 @@ SPIKE_N = 5.0
 ONSET_N = 2.0
 LOW_ACCELERATION = 1.0  # m/s^2
 AXES = ("Fx", "Fy", "Fz", "Tx", "Ty", "Tz")
+KNOWN_LOADS = (("panda_hand", 1), ("panda_leftfinger", 1), ("panda_leftfinger", 2))  # (link, TCP axis)
 
 
 def variants(base_env) -> dict:
@@ -44,25 +49,31 @@ class Recorder:
 
     def __init__(self, env):
         self.env, self.base = env, env.unwrapped
-        self.sources, self.rows = {}, []
+        self.sources, self.rows, self.recording = {}, [], False
         before, after = self.base._before_simulation_step, self.base._after_simulation_step
 
         def before_step():
             before()
-            for source in self.sources.values():
-                source.before_step()
+            if self.recording:
+                for source in self.sources.values():
+                    source.before_step()
 
         def after_step():
             after()
-            if self.sources:
+            if self.recording:
                 self.rows.append(self._sample())
 
         self.base._before_simulation_step, self.base._after_simulation_step = before_step, after_step
 
     def start(self) -> None:
         """From the next physics step on (sources built now, so each observer starts from rest here)."""
-        self.sources, self.rows = variants(self.base), []
+        self.sources, self.rows, self.recording = variants(self.base), [], True
         self.peg_velocity = self._peg().linear_velocity.copy()
+
+    def stop(self) -> None:
+        """Stops sampling: its hooks stay chained into the env (a later episode's reset may rebuild the
+        scene its sources read) but do nothing more."""
+        self.recording = False
 
     def _peg(self):
         from platform.bench.scenarios import _body
@@ -98,6 +109,7 @@ def push_episode(env, seed: int):
     push = np.concatenate([0.2 * axis, [0, 0, 0, -1]]).astype(np.float32)
     for _ in range(14):
         env.step(push)
+    recorder.stop()
     return recorder
 
 
@@ -113,32 +125,43 @@ def free_episode(env, seed: int):
     recorder.start()
     for t in range(30):
         env.step(sine_motion(t, scale=0.2))
+    recorder.stop()
     return recorder
 
 
-def finger_load_episode(env, axis: int, newtons: float = 5.0):
-    """A known force on the open left finger, along TCP axis ``axis`` (1: the finger's own joint
-    axis, where it rests on its limit; 2: across it), the arm holding still, 6 control steps."""
+def known_load_episode(env, link_name: str, axis: int, newtons: float = 5.0):
+    """A known force along TCP axis ``axis`` on ``link_name`` (the hand: at the TCP; the open left
+    finger: at its origin, where 1 is its own joint axis and it rests on its limit), the arm holding
+    still (after 5 control steps to settle), 6 control steps. Returns the recorder and the true wrench on the hand, TCP axes."""
     from platform.bench.scenarios import link
 
     recorder = Recorder(env)
     env.reset(seed=0)
+    still = np.array([0, 0, 0, 0, 0, 0, 1], dtype=np.float32)
+    for _ in range(5):  # the arm settles from its randomized start first
+        env.step(still)
     base = env.unwrapped
     previous = base._before_simulation_step
-    direction = np.eye(3)[axis] * newtons
+    force_tcp = np.eye(3)[axis] * newtons
+
+    def point():
+        target = "panda_hand_tcp" if link_name == "panda_hand" else link_name
+        return link(base, target).entity_pose.p
 
     def load():
         previous()
         rot = link(base, "panda_hand_tcp").entity_pose.to_transformation_matrix()[:3, :3]
-        finger = link(base, "panda_leftfinger")
-        finger.add_force_at_point((rot @ direction).astype(np.float32), finger.entity_pose.p)
+        link(base, link_name).add_force_at_point((rot @ force_tcp).astype(np.float32), point())
 
     recorder.start()
     base._before_simulation_step = load
     for _ in range(6):
-        env.step(np.array([0, 0, 0, 0, 0, 0, 1], dtype=np.float32))
+        env.step(still)
+    recorder.stop()
     base._before_simulation_step = previous
-    return recorder
+    tcp = link(base, "panda_hand_tcp").entity_pose.to_transformation_matrix()
+    lever = tcp[:3, :3].T @ (point() - tcp[:3, 3])
+    return recorder, np.concatenate([force_tcp, np.cross(lever, force_tcp)])
 
 
 def push_metrics(recorder, name: str) -> dict:
@@ -170,13 +193,20 @@ def free_metrics(recorder, name: str, weight: float) -> dict:
 
 
 def main(per_tier: int = 2) -> None:
+    from platform.tasks.peg_insertion import FINGER_COUPLINGS
+
+    for coupling in FINGER_COUPLINGS:
+        table(per_tier, coupling)
+
+
+def table(per_tier: int, coupling: str) -> None:
     from platform.bench.scenarios import haptic_env, peg_mass
     from platform.curriculum import BUCKETS as TIERS
 
     push, free, names, objects = {}, {}, [], []
     for tier in TIERS:
         env = haptic_env("env=complex_peg_hole", f"env.task_kwargs.tier={tier}", "env.task_kwargs.dataset_size=300",
-                         "env.haptics.enabled=false")
+                         "env.haptics.enabled=false", f"env.finger_coupling={coupling}")
         for seed in range(per_tier):
             recorder = push_episode(env, seed)
             names = list(recorder.sources)
@@ -188,11 +218,14 @@ def main(per_tier: int = 2) -> None:
             for name in names:
                 free.setdefault(name, []).append(free_metrics(recorder, name, weight))
         env.close()
-    env = haptic_env("env.haptics.enabled=false")  # PegInsertionSide-v1: the finger loads need no object
-    finger = {axis: finger_load_episode(env, axis) for axis in (1, 2)}
+    # PegInsertionSide-v1: the known loads need no object
+    env = haptic_env("env.haptics.enabled=false", f"env.finger_coupling={coupling}")
+    known = {(name, axis): known_load_episode(env, name, axis) for name, axis in KNOWN_LOADS}
+    env.close()
     pushed = [i for i, m in enumerate(push[names[0]]) if m]
-    print(f"ComplexPegHole-v1 objects {', '.join(objects)} (reset seeds 0..{per_tier - 1} per tier, dataset_size=300); "
-          f"every physics step at 100 Hz; push contact reached on {len(pushed)} of {len(objects)}")
+    print(f"\n## Finger coupling: {coupling}\n\nComplexPeg-Hole-v1 objects {', '.join(objects)} "
+          f"(reset seeds 0..{per_tier - 1} per tier, dataset_size=300); every physics step at 100 Hz; "
+          f"push contact reached on {len(pushed)} of {len(objects)}\n")
     print("| metric | " + " | ".join(names) + " |\n|" + "---|" * (len(names) + 1))
 
     def row(label, values):
@@ -214,6 +247,8 @@ def main(per_tier: int = 2) -> None:
     row(f"free: samples > {SPIKE_N:g} N off the weight, no contact",
         [f"{sum(m['spikes'] for m in free[n])}" for n in names])
     row("free: largest per-episode bias (N)", [f"{max(abs(m['bias']) for m in free[n]):.2f}" for n in names])
-    for axis, label in ((1, "Fy, along the finger's joint axis"), (2, "Fz, across it")):
-        row(f"5 N on a finger, {label}: reading (N)",
-            [f"{finger[axis].series(n)[-1, axis]:.2f}" for n in names])
+    for (link_name, axis), (recorder, truth) in known.items():
+        where = "the hand at the TCP" if link_name == "panda_hand" else "the open finger"
+        row(f"known 5 N on {where} along TCP {'xyz'[axis]}: F{'xyz'[axis]} (N); max force / torque error (N; N m)",
+            [f"{recorder.series(n)[-1, axis]:.2f}; {np.abs(recorder.series(n)[-1, :3] - truth[:3]).max():.2f} / "
+             f"{np.abs(recorder.series(n)[-1, 3:] - truth[3:]).max():.2f}" for n in names])

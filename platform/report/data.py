@@ -80,7 +80,9 @@ def declared_design(name: str) -> Design:
 
     cfg = compose([f"+experiment={name}"])
     exp = cfg.experiment
-    rows = make_rows([(m, a) for m in exp.methods for a in exp.ablations])
+    from platform.launch import experiment_pairs
+
+    rows = make_rows(experiment_pairs(exp))
     return Design(exp.name, exp.figure, exp.title, rows, int(exp.seeds), mlflow_experiment=cfg.tracking.experiment,
                   launch=f"python -m platform.run -m +experiment={name}")
 

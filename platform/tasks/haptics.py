@@ -9,11 +9,17 @@ Sources:
   inverse dynamics M(q)q'' + C(q,q')q' + g(q) (the robot's pinocchio model) minus the measured
   joint torques, mapped to the TCP through the Jacobian: tau_ext = J^T F. The joint torque
   sensors are the joint-axis components of PhysX's incoming joint forces, q'' the finite
-  difference of q' over the physics step (exact for PhysX's integrator). CPU simulation only.
+  difference of q' over the physics step (exact for PhysX's integrator; ``observer_method:
+  direct``, the default) or, as torque-controlled arms do, none: a generalized-momentum observer
+  (``momentum``). CPU simulation only.
 - ``ft_sensor``: an ideal wrist F/T sensor, the hand link's incoming joint force (from link 8),
   with the weight and linear inertia of the hand subtree compensated as a calibrated sensor
   would (rotational inertia of the hand, < 0.05 N*m at the motions used here, is neglected).
   Written batched in torch, so the same code serves CPU and GPU simulation.
+
+Both read PhysX's reported joint forces, which leave out the force of a PhysX tendon: on a Panda
+whose fingers are coupled by one (ManiSkill's, ``env.finger_coupling: tendon``) loads along the
+fingers' axis are misread; the peg tasks default to ``drives`` (platform/tasks/peg_insertion.py).
 """
 from __future__ import annotations
 
@@ -43,17 +49,17 @@ def _robot_gravity(base_env) -> np.ndarray:
 class WrenchObserver:
     """External wrench from joint torques and the rigid-body model, one CPU env.
 
-    ``method``: ``momentum`` (default), the generalized-momentum observer of torque-controlled
-    arms: r = K (p - p0 - integral of (tau + C^T q' - g + r) dt) with p = M(q) q', so that
-    r' = K (tau_ext - r), a first-order low-pass of the true external joint torque with time
-    constant 1/K (``gain`` K, 1/s); it needs no joint acceleration. ``direct``: tau_ext =
-    M q'' + C q' + g - tau with q'' the finite difference of q' over the physics step, unfiltered.
+    ``method``: ``direct`` (the config's default): tau_ext = M q'' + C q' + g - tau with q'' the
+    finite difference of q' over the physics step, unfiltered. ``momentum``: the generalized-momentum
+    observer of torque-controlled arms: r = K (p - p0 - integral of (tau + C^T q' - g + r) dt) with
+    p = M(q) q', so that r' = K (tau_ext - r), a first-order low-pass of the true external joint
+    torque with time constant 1/K (``gain`` K, 1/s); it needs no joint acceleration.
     The fingers' joints move in PhysX (the contact solver drives them while they squeeze), so
     their rates enter the model; ``rigid_gripper`` zeroes them instead, as Franka's model of a
     rigid load does (the earlier estimate; kept for the accuracy benchmark).
     """
 
-    def __init__(self, base_env, frame: str, method: str = "momentum", gain: float = 50.0,
+    def __init__(self, base_env, frame: str, method: str = "direct", gain: float = 50.0,
                  rigid_gripper: bool = False):
         if base_env.gpu_sim_enabled:
             raise ValueError("haptics.source=observer needs the CPU pinocchio model; "

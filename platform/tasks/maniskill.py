@@ -44,9 +44,12 @@ def _make_maniskill(env_cfg, num_envs: int):
     import mani_skill.envs  # noqa: F401  (registers the ManiSkill tasks)
 
     import platform.tasks.complex_peg_hole.env  # noqa: F401  (registers ComplexPegHole-v1)
+    import platform.tasks.complex_peg_hole.insertion  # noqa: F401  (registers ComplexPegInsertion-v1)
 
     _freeze_imported_objects()
     task_kwargs = dict(env_cfg.get("task_kwargs") or {})
+    if env_cfg.get("finger_coupling") == "drives":  # the schema allows it on the peg tasks only
+        task_kwargs["finger_coupling"] = "drives"
     # The original task plus a `perturbation` reset option for the curriculum; the same without it.
     env_id = "PegInsertionSidePerturbed-v1" if env_cfg.id == "PegInsertionSide-v1" else env_cfg.id
     return gym.make(

@@ -22,6 +22,8 @@ from __future__ import annotations
 
 import hashlib
 import os
+import shutil
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -130,14 +132,22 @@ def _write_obj(path: Path, vertices: np.ndarray) -> None:
 def mesh_files(row, cache_dir: Path = CACHE_DIR) -> dict[str, list[Path]]:
     """OBJ files of the peg's and the block's convex pieces, built once per object and cached."""
     folder = Path(cache_dir) / _row_key(row)
-    done = folder / "done"
-    if not done.exists():
-        folder.mkdir(parents=True, exist_ok=True)
+    if not (folder / "done").exists():
+        # Built aside and renamed into place: parallel jobs drawing the same object never read a
+        # half-written file; the first rename wins and the others drop their copy.
+        folder.parent.mkdir(parents=True, exist_ok=True)
+        building = Path(tempfile.mkdtemp(dir=folder.parent, prefix=f"{folder.name}.building-"))
         shape = geometry_of(row)
         for kind, prisms in (("peg", shape.peg_prisms()), ("block", shape.block_prisms())):
             for i, vertices in enumerate(prisms):
-                _write_obj(folder / f"{kind}_{i:03d}.obj", vertices)
-        done.write_text("ok\n")
+                _write_obj(building / f"{kind}_{i:03d}.obj", vertices)
+        (building / "done").write_text("ok\n")
+        if folder.exists() and not (folder / "done").exists():
+            shutil.rmtree(folder, ignore_errors=True)  # a partial folder left by a crash
+        try:
+            os.rename(building, folder)
+        except OSError:
+            shutil.rmtree(building, ignore_errors=True)
     return {kind: sorted(folder.glob(f"{kind}_*.obj")) for kind in ("peg", "block")}
 
 

@@ -139,9 +139,13 @@ class ComplexPegHoleEnv(PerturbedPegInsertionSideEnv):
     def _build_part(self, files, name: str, scene_idx: int, color: str, kinematic: bool):
         builder = self.scene.create_actor_builder()
         material = sapien.render.RenderMaterial(base_color=sapien_utils.hex2rgba(color), roughness=0.5, specular=0.5)
+        # An env that never draws (state observations, no render mode) skips the visual meshes: on a
+        # one-env scene they are rebuilt at every reset, and cost a third of it.
+        draws = self.render_mode is not None or self._obs_mode not in ("state", "state_dict", "none")
         for path in files:
             builder.add_convex_collision_from_file(str(path))
-            builder.add_visual_from_file(str(path), material=material)
+            if draws:
+                builder.add_visual_from_file(str(path), material=material)
         builder.initial_pose = sapien.Pose(p=[0, 1 if kinematic else 0, 0.1])
         builder.set_scene_idxs([scene_idx])
         actor = builder.build_kinematic(name) if kinematic else builder.build(name)

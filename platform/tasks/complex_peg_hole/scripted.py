@@ -19,6 +19,7 @@ GAIN = 3.0  # > 1: the arm sags under the peg each step, a plain delta would lea
 KI = 0.3  # integral gain of the axis servo (per step), for the sag that the P part leaves
 INTEGRAL_LIMIT = 0.01  # m of summed lateral error: anti-windup
 PUSH_STEP = 0.003  # m advanced along the hole axis per control step once aligned
+ENTERED_PUSH_STEP = 0.006  # m per step once past the face, where the hole guides the head (insertion tier)
 
 
 def _matrix(pose) -> np.ndarray:
@@ -70,7 +71,35 @@ def insert(env, seed: int, max_steps: int = 200) -> bool:
         env.step(close)
     holding["on"] = False
     base._before_simulation_step = previous
-    steps = 6
+    return align_and_push(env, 6, max_steps)
+
+
+def insert_held(env, seed: int, max_steps: int, options: dict | None = None) -> bool:
+    """One scripted episode on a raw ComplexPegInsertion-v1 env, the peg held from the start, within
+    ``max_steps`` (the env's episode length); True on success."""
+    env.reset(seed=seed, options=options)
+    scale = env.unwrapped.action_scale
+
+    def to_env_action(action):
+        scaled = action.copy()
+        scaled[:6] = np.clip(action[:6] / scale, -1, 1)
+        return scaled
+
+    # It starts roughly lined up; its episodes are short, so it pushes faster once the hole guides the head.
+    return align_and_push(env, 0, max_steps, to_env_action, line_up=False, entered_push_step=ENTERED_PUSH_STEP)
+
+
+def align_and_push(env, steps: int, max_steps: int, to_env_action=None, line_up: bool = True,
+                   entered_push_step: float = PUSH_STEP) -> bool:
+    """From a held peg: line it up with the hole 3 cm before the face (``line_up``), then push it in
+    (see the module docstring). ``to_env_action`` maps a pd_ee_delta_pose action to the env's own (the
+    insertion tier scales its actions); ``steps`` already taken count against ``max_steps``."""
+    base = env.unwrapped
+    peg, tcp_link = base.peg._objs[0], base.agent.tcp._objs[0]
+    half_length = float(base.peg_half_sizes[0, 0])
+
+    def step(action):
+        return env.step(action if to_env_action is None else to_env_action(action))
 
     goal = _matrix(base.goal_pose.sp)
     depth = base.shapes[0].block_half_depth
@@ -85,11 +114,11 @@ def insert(env, seed: int, max_steps: int = 200) -> bool:
     # Phase 1: bring the peg onto the hole axis 3 cm before the face, turned to the hole.
     tau = float(base.rows[0]["clearance_mm"]) / 1000
     standoff = goal @ _translation([-(depth + 0.03), 0, 0])
-    while steps < max_steps:
+    while line_up and steps < max_steps:
         tcp_now = _matrix(tcp_link.entity_pose)
         grip = np.linalg.inv(_matrix(peg.pose)) @ tcp_now  # re-measured: corrects slip in the fingers
         action, distance, turn = _action_towards(tcp_now, standoff @ grip, max_step=0.03)
-        env.step(action)
+        step(action)
         steps += 1
         if distance < 0.002 and turn < 0.003:
             break
@@ -107,11 +136,11 @@ def insert(env, seed: int, max_steps: int = 200) -> bool:
         integral = np.clip(integral + lateral, -INTEGRAL_LIMIT, INTEGRAL_LIMIT)
         entered = head[0] > goal_head_x - depth + 0.005  # past the face: the hole guides the head
         aligned = entered or np.linalg.norm(lateral) < 0.5 * tau
-        advance = min(PUSH_STEP, goal_head_x + 0.01 - head[0]) if aligned else 0.0
+        advance = min(entered_push_step if entered else PUSH_STEP, goal_head_x + 0.01 - head[0]) if aligned else 0.0
         correction = np.array([advance, *(-KI * integral)])  # the P part is in _action_towards
         peg_target = goal @ _translation([head[0] - goal_head_x, 0, 0]) @ _translation(correction)
         action, _, _ = _action_towards(tcp_now, peg_target @ grip, max_step=0.01)
-        _, _, _, _, info = env.step(action)
+        _, _, _, _, info = step(action)
         steps += 1
         if bool(info["success"][0]):
             return True
@@ -135,7 +164,11 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--per-tier", type=int, default=10)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--env", choices=["complex_peg_hole", "insertion"], default="complex_peg_hole",
+                        help="insertion: ComplexPegInsertion-v1, per tier and curriculum perturbation interval")
     args = parser.parse_args()
+    if args.env == "insertion":
+        return main_insertion(args)
     import gymnasium as gym
 
     import platform.tasks.complex_peg_hole.env  # noqa: F401
@@ -146,6 +179,28 @@ def main() -> None:
                        control_mode="pd_ee_delta_pose", sim_backend="physx_cpu", render_backend="cpu")
         outcomes = [insert(env, seed=args.seed + i) for i in range(args.per_tier)]
         print(f"{tier:7s} scripted insertion success {np.mean(outcomes):.2f} ({sum(outcomes)}/{len(outcomes)})")
+        env.close()
+
+
+def main_insertion(args) -> None:
+    import gymnasium as gym
+
+    import platform.tasks.complex_peg_hole.insertion  # noqa: F401
+    from platform.cli import compose
+    from platform.curriculum import BUCKETS
+
+    cfg = compose(["env=insertion"])
+    kwargs = dict(cfg.env.task_kwargs, finger_coupling=cfg.env.finger_coupling)
+    for tier in BUCKETS:
+        kwargs["tier"] = tier
+        env = gym.make("ComplexPegInsertion-v1", obs_mode="state", control_mode="pd_ee_delta_pose",
+                       sim_backend="physx_cpu", render_backend="cpu", **kwargs)
+        cells = []
+        for interval in cfg.curriculum.perturbation_intervals:
+            outcomes = [insert_held(env, args.seed + i, cfg.env.max_episode_steps, {"perturbation": list(interval)})
+                        for i in range(args.per_tier)]
+            cells.append(f"perturbation {list(interval)}: {np.mean(outcomes):.2f} ({sum(outcomes)}/{len(outcomes)})")
+        print(f"{tier:7s} scripted insertion on ComplexPegInsertion-v1, " + "; ".join(cells), flush=True)
         env.close()
 
 

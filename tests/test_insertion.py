@@ -1,0 +1,94 @@
+"""ComplexPegInsertion-v1, the CPU-scale insertion tier, on real ManiSkill3 physics."""
+import numpy as np
+import pytest
+
+from platform.cli import compose
+from platform.tasks import make_env
+
+SMALL = "env.task_kwargs.dataset_size=300"
+
+
+def tier_env(*overrides):
+    return make_env(compose(["env=insertion", SMALL, *overrides]).env)
+
+
+@pytest.fixture(scope="module")
+def env():
+    return tier_env()
+
+
+def test_observations_are_complex_peg_holes_interface_and_its_state_vector(env):
+    reference = make_env(compose(["env=complex_peg_hole", SMALL]).env)
+    assert env.observation_space == reference.observation_space
+    assert env.action_space == reference.action_space
+    obs, _ = env.reset(seed=3)
+    for _ in range(5):
+        obs, *_ = env.step(env.action_space.sample())
+        # The numpy step's state is what ManiSkill's own observation code gives for the same scene.
+        np.testing.assert_allclose(obs["state"], env.unwrapped.get_obs().numpy()[0], atol=1e-6)
+    assert obs["haptics"].shape == (6, 6) and np.abs(obs["haptics"]).max() > 0  # the held peg's weight at least
+
+
+def test_the_peg_starts_in_the_closed_hand_before_the_opening_and_stays_there(env):
+    env.reset(seed=0)
+    base = env.unwrapped
+    start = base.px_peg.entity_pose.p - base.px_tcp.entity_pose.p
+    head_depth = base.start_depth
+    face = -base.shapes[0].block_half_depth
+    assert face - 0.05 < head_depth < face  # the head before the face, within the standoff and the tilts
+    for _ in range(env.spec.max_episode_steps or 60):
+        _, reward, _, truncated, info = env.step(np.zeros(7, dtype=np.float32))
+        assert not info["success"] and reward < 1.0  # held still, away from the hole: never inserted
+        if truncated:
+            break
+    assert truncated
+    held = base.px_peg.entity_pose.p - base.px_tcp.entity_pose.p
+    assert np.linalg.norm(held - start) < 0.01  # still in the fingers after a whole episode
+
+
+def test_same_seed_same_episode():
+    actions = np.random.default_rng(1).uniform(-1, 1, (15, 7)).astype(np.float32)
+
+    def rollout(env, seed):
+        obs, _ = env.reset(seed=seed, options={"tier": "medium", "perturbation": [0.333, 0.667]})
+        states, rewards = [obs["state"]], []
+        for action in actions:
+            obs, reward, *_ = env.step(action)
+            states.append(obs["state"])
+            rewards.append(reward)
+        return np.array(states), np.array(rewards)
+
+    first, second = tier_env(), tier_env()
+    a, b = rollout(first, 5), rollout(second, 5)
+    np.testing.assert_array_equal(a[0], b[0])
+    np.testing.assert_array_equal(a[1], b[1])
+    assert not np.array_equal(rollout(first, 6)[0][0], a[0][0])
+
+
+def test_curriculum_options_pick_the_tier_and_scale_the_start_offsets(env):
+    def start_error(interval, seed):
+        env.reset(seed=seed, options={"tier": "hard", "perturbation": interval})
+        base = env.unwrapped
+        assert base.rows[0]["tier"] == "hard"
+        head = base.hole_inv @ base.px_peg.entity_pose.to_transformation_matrix() @ base.head_local
+        return np.linalg.norm(head[1:3])
+
+    small = [start_error([0.0, 0.1], seed) for seed in range(4)]
+    large = [start_error([0.9, 1.0], seed) for seed in range(4)]
+    assert max(small) < 0.003 < min(large)  # lateral offsets: 10 mm per axis at 1, where the arm reaches
+
+
+def test_scripted_insertion_succeeds_on_most_easy_objects():
+    import gymnasium as gym
+
+    from platform.tasks.complex_peg_hole.scripted import insert_held
+
+    cfg = compose(["env=insertion"])  # the configured table: the measured 7 of 10 are these objects
+    raw = gym.make("ComplexPegInsertion-v1", obs_mode="state", control_mode="pd_ee_delta_pose",
+                   sim_backend="physx_cpu", render_backend="cpu",
+                   **dict(cfg.env.task_kwargs, tier="easy", finger_coupling=cfg.env.finger_coupling))
+    outcomes = [insert_held(raw, seed, cfg.env.max_episode_steps, {"perturbation": [0.0, 1.0]}) for seed in range(10)]
+    assert sum(outcomes) >= 6, outcomes
+    # Success is the reward's top, and only success reaches it.
+    _, reward, _, _, info = raw.step(np.zeros(7, dtype=np.float32))
+    assert (float(reward[0]) == 1.0) == bool(info["success"][0])
