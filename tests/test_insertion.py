@@ -92,3 +92,38 @@ def test_scripted_insertion_succeeds_on_most_easy_objects():
     # Success is the reward's top, and only success reaches it.
     _, reward, _, _, info = raw.step(np.zeros(7, dtype=np.float32))
     assert (float(reward[0]) == 1.0) == bool(info["success"][0])
+
+
+def test_the_numpy_control_step_sets_the_targets_maniskills_controller_sets(env):
+    import torch
+
+    env.reset(seed=2)
+    base = env.unwrapped
+    arm = base.agent.controller.controllers["arm"]
+    rng = np.random.default_rng(0)
+    for scale in (0.2, 1.0, 3.0):  # small, full and over-long rotations (ManiSkill renormalizes those)
+        action = (scale * rng.uniform(-1, 1, 7)).astype(np.float32)
+        ours = base._arm_targets(action.astype(np.float64))
+        base.agent.set_action(torch.as_tensor(action[None]))
+        np.testing.assert_allclose(ours, arm._target_qpos.cpu().numpy()[0], atol=2e-4)
+        env.step(rng.uniform(-1, 1, 7).astype(np.float32))
+
+
+@pytest.mark.integration
+def test_the_world_model_and_sac_train_on_the_tier_with_the_curriculum_and_per_tier_evaluation(tmp_path):
+    from mlflow.tracking import MlflowClient
+
+    from tests.helpers import run_platform, sqlite_uri
+
+    uri = sqlite_uri(tmp_path / "mlflow.db")
+    result = run_platform("-m", "env=insertion", "method=cgthwm,sac", "seed=0", "budget=smoke", f"tracking.uri={uri}",
+                          f"hydra.sweep.dir={tmp_path / 'multirun'}", timeout=900)
+    assert result.returncode == 0, result.stderr[-3000:]
+    client = MlflowClient(uri)
+    runs = client.search_runs([client.get_experiment_by_name("insertion").experiment_id])
+    assert sorted(r.data.tags["method"] for r in runs) == ["cgthwm", "sac"]
+    assert all(r.info.status == "FINISHED" for r in runs)
+    for run in runs:
+        assert {"eval/easy/success_once", "eval/hard/success_once", "eval/success_once"} <= set(run.data.metrics)
+    cgthwm = next(r for r in runs if r.data.tags["method"] == "cgthwm")
+    assert client.get_metric_history(cgthwm.info.run_id, "curriculum/stage")  # the curriculum drove its episodes

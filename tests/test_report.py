@@ -145,7 +145,8 @@ def test_the_figure_draws_the_csv_with_cgthwm_on_top(fig6_store):
     assert set(lines) == {"full method (n = 5 of 5)", "w/o haptics (n = 4 of 5)", "w/o curriculum (n = 5 of 5)",
                           "window k = 1 (single frame) (n = 5 of 5)"}
     full = lines["full method (n = 5 of 5)"]
-    np.testing.assert_allclose(full.get_xdata(), STEPS / 1e6)  # steps in millions
+    np.testing.assert_allclose(full.get_xdata(), STEPS / 1e3)  # a CPU-scale budget: steps in thousands
+    assert ax.get_xlabel() == "environment steps (thousands)"
     assert full.get_zorder() == max(line.get_zorder() for line in ax.lines)
 
 
@@ -207,7 +208,7 @@ def _report(*args) -> subprocess.CompletedProcess:
 
 
 @pytest.mark.parametrize("args, message", [
-    (["--experiment", "fig9"], "unknown experiment 'fig9': choose one of fig4_complex_peg_hole, "
+    (["--experiment", "fig9"], "unknown experiment 'fig9': choose one of cpu_claims, fig4_complex_peg_hole, "
                                "fig5_peg_insertion_side, fig6_ablations, fig7_windows"),
     (["--experiment", "fig7_windows"], "launch it: python -m platform.run -m +experiment=fig7_windows"),
     ([], "no finished run in any experiment"),
@@ -265,3 +266,12 @@ def test_vectorised_bootstrap_matches_rliables_intervals():
     np.testing.assert_allclose(ours, theirs["p"][:, 0], atol=0.03)
     point = stats.improvement(y[None], x[None])[0]
     assert point == pytest.approx(metrics.probability_of_improvement(y, x))
+
+
+def test_a_methods_ablations_beside_other_methods_keep_its_colour_and_change_the_line():
+    from platform.report.data import make_rows
+
+    rows = make_rows([("cgthwm", "none"), ("cgthwm", "haptic"), ("tdmpc2", "none"), ("sac", "none")])
+    assert [r.label for r in rows] == ["CG-THWM (ours), full method", "CG-THWM (ours), w/o haptics", "TD-MPC2", "SAC"]
+    assert rows[0].colour == rows[1].colour != rows[2].colour
+    assert [r.linestyle for r in rows] == ["-", "--", "-", "-"]

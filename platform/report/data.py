@@ -9,7 +9,7 @@ import numpy as np
 import pandas as pd
 
 from platform.curriculum import BUCKETS as TIERS  # per-tier evaluation metrics: eval/<tier>/success_once
-from platform.report.style import METHODS, VARIANT_COLOURS
+from platform.report.style import LINESTYLES, METHODS, VARIANT_COLOURS
 
 SUCCESS = "success_once"  # the figures' success rate: an evaluation episode that succeeded at any step
 LEFT_OUT = ("FAILED", "KILLED", "RUNNING", "SCHEDULED")  # counted, never drawn
@@ -27,6 +27,7 @@ class Row:
     ablation: str
     label: str
     colour: str
+    linestyle: str  # a method's ablations, beside other methods, keep its colour and change the line
     on_top: bool  # CG-THWM's full method is drawn above the others
 
 
@@ -58,20 +59,23 @@ def _ablation_label(name: str) -> str:
 
 
 def make_rows(pairs: list[tuple[str, str]]) -> list[Row]:
-    """Labels and colours: by method when methods differ, by variant when one method's ablations do."""
+    """Labels and colours: by method when methods differ (a method's ablations then by line style),
+    by variant when one method's ablations do."""
     methods = list(dict.fromkeys(m for m, _ in pairs))
     ablations = list(dict.fromkeys(a for _, a in pairs))
     rows = []
     for method, ablation in pairs:
         style = METHODS[method]
-        if len(ablations) == 1 and ablation == "none":
+        own = [a for m, a in pairs if m == method]  # this method's ablations, in order
+        if len(ablations) == 1 and ablation == "none" or len(methods) > 1 and own == ["none"]:
             label = style.label
         elif len(methods) == 1:
             label = _ablation_label(ablation)
         else:
             label = f"{style.label}, {_ablation_label(ablation)}"
         colour = style.colour if len(methods) > 1 else VARIANT_COLOURS[ablations.index(ablation) % len(VARIANT_COLOURS)]
-        rows.append(Row(method, ablation, label, colour, on_top=(method == "cgthwm" and ablation == "none")))
+        linestyle = LINESTYLES[own.index(ablation) % len(LINESTYLES)] if len(methods) > 1 else "-"
+        rows.append(Row(method, ablation, label, colour, linestyle, on_top=(method == "cgthwm" and ablation == "none")))
     return rows
 
 

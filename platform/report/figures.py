@@ -1,4 +1,4 @@
-"""The paper's figures: success rate against env steps (mean ± 1 std over seeds, steps in millions,
+"""The paper's figures: success rate against env steps (mean ± 1 std over seeds, steps in millions or thousands,
 one colour per method, CG-THWM on top), per tier where evaluated, and performance profiles."""
 from __future__ import annotations
 
@@ -22,6 +22,8 @@ def _legend_label(label: str, n: int, declared: int) -> str:
 
 
 def draw_curves(ax, design: Design, summary: pd.DataFrame, runs_per_row: dict[str, int]) -> None:
+    # Steps in millions for the paper's budgets, in thousands for CPU-scale ones.
+    scale, unit = (1e6, "millions") if summary.step.max() >= 1e5 else (1e3, "thousands")
     for row in design.rows:
         curve = summary[summary.label == row.label]
         n = runs_per_row[row.label]
@@ -30,12 +32,12 @@ def draw_curves(ax, design: Design, summary: pd.DataFrame, runs_per_row: dict[st
         if n == 0:  # declared but missing: in the legend, not drawn
             ax.plot([], [], color=row.colour, linestyle=":", label=label)
             continue
-        x = curve.step.to_numpy() / 1e6
-        ax.plot(x, curve["mean"], color=row.colour, label=label, zorder=zorder + 0.5,
+        x = curve.step.to_numpy() / scale
+        ax.plot(x, curve["mean"], color=row.colour, linestyle=row.linestyle, label=label, zorder=zorder + 0.5,
                 linewidth=2.0 if row.on_top else 1.5)
         ax.fill_between(x, curve["mean"] - curve["std"], curve["mean"] + curve["std"], color=row.colour,
                         alpha=0.18, linewidth=0, zorder=zorder)
-    ax.set_xlabel("environment steps (millions)")
+    ax.set_xlabel(f"environment steps ({unit})")
     ax.set_ylim(-0.03, 1.03)
     ax.grid(alpha=0.3)
 
@@ -70,7 +72,8 @@ def profiles_figure(design: Design, profiles: pd.DataFrame, runs_per_row: dict[s
         if profile.empty:
             ax.plot([], [], color=row.colour, linestyle=":", label=label)
             continue
-        ax.plot(profile.tau, profile.fraction, color=row.colour, label=label, drawstyle="steps-post",
+        ax.plot(profile.tau, profile.fraction, color=row.colour, linestyle=row.linestyle, label=label,
+                drawstyle="steps-post",
                 zorder=3 if row.on_top else 2)
         ax.fill_between(profile.tau, profile.low, profile.high, color=row.colour, alpha=0.15, linewidth=0,
                         step="post")

@@ -25,4 +25,6 @@ METHODS = {  # Table I's order
     "ppo": Style("PPO", "#ff7f0e", "MFRL"),
 }
 # Curves of one method (an ablation figure) take these, in the experiment's order.
+# A method's ablations beside other methods keep its colour and take these, in the experiment's order.
+LINESTYLES = ("-", "--", "-.", ":")
 VARIANT_COLOURS = ("#d62728", "#1f77b4", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#17becf")

@@ -45,8 +45,9 @@ def _pose_matrix(p, q) -> np.ndarray:
 
 
 def _rotation(axis: int, angle: float) -> np.ndarray:
+    """The 4x4 rotation by ``angle`` about x, y or z (0, 1, 2), right-handed."""
     c, s = np.cos(angle), np.sin(angle)
-    i, j = [k for k in range(3) if k != axis]
+    i, j = {0: (1, 2), 1: (2, 0), 2: (0, 1)}[axis]
     m = np.eye(4)
     m[i, i], m[i, j], m[j, i], m[j, j] = c, -s, s, c
     return m
@@ -80,6 +81,13 @@ class ComplexPegInsertionEnv(ComplexPegHoleEnv):
         self.px_box = self.box._objs[0]
         self.arm_mask = np.array([1] * 7 + [0, 0], dtype=np.int32)
         self.arm_limits = np.concatenate([joint.limit for joint in self.px_robot.active_joints[:7]])
+        kinematics = self.agent.controller.controllers["arm"].kinematics
+        self.ik_active = kinematics.pmodel_active_joint_indices.cpu().numpy()
+        self.ik_controlled = kinematics.pmodel_controlled_joint_indices.cpu().numpy()
+        self.ik_mask = kinematics.qmask.cpu().numpy().astype(np.int32)
+        self.arm_joints = self.agent.controller.controllers["arm"].active_joint_indices.cpu().numpy()
+        self.arm_px_joints = [self.px_robot.active_joints[i] for i in self.arm_joints]
+        self.finger_px_joints = self.px_robot.active_joints[7:]
 
     def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
         super()._initialize_episode(env_idx, options)  # objects, hole tilt and block pose
@@ -176,6 +184,45 @@ class ComplexPegInsertionEnv(ComplexPegHoleEnv):
         self.period = float(self.symmetry[0])
 
     # -- the numpy step ----------------------------------------------------------------------------
+    def _arm_targets(self, action: np.ndarray) -> np.ndarray:
+        """The arm's joint targets pd_ee_delta_pose sets for ``action`` (7 numbers in its own units,
+        already scaled), as ManiSkill's CPU controller computes them (tests/test_insertion.py checks):
+        TCP target = current TCP in the robot's root frame, moved by the clipped position delta and
+        turned by the XYZ Euler rotation delta in the root frame; pinocchio IK from the current joints."""
+        arm = self.agent.controller.controllers["arm"]
+        kinematics = arm.kinematics
+        position = np.clip(action[:3], -1, 1) * MANISKILL_SCALE
+        rotation = np.asarray(action[3:6], dtype=np.float64)
+        norm = np.linalg.norm(rotation)
+        rotation = (rotation / norm if norm > 1 else rotation) * -MANISKILL_SCALE  # the Panda's rot_lower is -0.1
+        root = self.px_robot.get_root_pose().to_transformation_matrix()
+        tcp = np.linalg.inv(root) @ self.px_tcp.entity_pose.to_transformation_matrix()
+        target = np.eye(4)
+        target[:3, :3] = _rotation(0, rotation[0])[:3, :3] @ _rotation(1, rotation[1])[:3, :3] @ _rotation(
+            2, rotation[2])[:3, :3] @ tcp[:3, :3]
+        target[:3, 3] = tcp[:3, 3] + position
+        qpos = self.px_robot.get_qpos()
+        result, reached, _ = kinematics.pmodel.compute_inverse_kinematics(
+            kinematics.end_link_idx, sapien.Pose(target), initial_qpos=qpos[self.ik_active],
+            active_qmask=self.ik_mask, max_iterations=100)
+        return result[self.ik_controlled] if reached else qpos[self.arm_joints]  # ManiSkill keeps still on failure
+
+    def _step_action(self, action):
+        """ManiSkill's control step with the arm's targets from ``_arm_targets`` and the gripper closed."""
+        targets = self._arm_targets(np.asarray(action, dtype=np.float64).reshape(-1)[:7])
+        for joint, target in zip(self.arm_px_joints, targets):
+            joint.set_drive_target(target)
+        for joint in self.finger_px_joints:
+            joint.set_drive_target(CLOSED)
+        self._before_control_step()
+        for _ in range(self._sim_steps_per_control):
+            self.agent.before_simulation_step()
+            self._before_simulation_step()
+            self.scene.step()
+            self._after_simulation_step()
+        self._after_control_step()
+        return action
+
     def _scaled(self, action) -> np.ndarray:
         action = np.clip(np.asarray(action, dtype=np.float32).reshape(-1, 7), -1, 1).copy()
         action[:, :6] *= self.action_scale
