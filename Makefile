@@ -27,7 +27,7 @@ run: setup
 	$(PY) -m platform.run $(RUN_ARGS) $(ARGS)
 
 test: setup
-	$(PY) -m pytest -q $(PYTEST_ARGS)
+	$(PY) -m pytest -q --durations=25 $(PYTEST_ARGS)  # the slowest tests: CI must stay under 40 min
 
 figures: setup
 	$(PY) -m platform.report $(FIGURE_ARGS)

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-BUCKETS = ("easy", "medium", "hard")
+from platform.tiers import TIERS as BUCKETS  # a bucket per clearance tier
 CURRICULUM_ENVS = {"ComplexPegHole-v1": ("geometry", "perturbation"), "ComplexPegInsertion-v1": ("geometry", "perturbation"),
                    "PegInsertionSide-v1": ("perturbation",)}
 

@@ -105,6 +105,10 @@ class StopRequest:
         """Passes the recorded signal on to the previous handler, if that was a Python function."""
         handler = self._previous.get(self.signum)
         if callable(handler):
+            # submitit's handler runs `scontrol requeue`, and the requeue SIGTERMs every process of
+            # the job, that scontrol too if it has not returned yet (seen on a loaded machine). An
+            # ignored signal stays ignored across exec, so the child finishes its call.
+            signal.signal(signal.SIGTERM, signal.SIG_IGN)
             handler(self.signum, None)
 
 

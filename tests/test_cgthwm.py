@@ -105,6 +105,7 @@ def test_haptics_decide_the_toy_task(tmp_path):
 def test_ablation_multirun_logs_every_job(tmp_path):
     uri = sqlite_uri(tmp_path / "mlflow.db")
     result = run_platform("-m", "ablation=haptic,window", "seed=0", "budget=smoke", f"tracking.uri={uri}",
+                          "hydra/launcher=parallel",  # two at a time: half the CI time of one after another
                           f"hydra.sweep.dir={tmp_path / 'multirun'}", timeout=1500)
     assert result.returncode == 0, result.stderr[-3000:]
     client = MlflowClient(uri)

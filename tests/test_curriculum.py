@@ -328,7 +328,7 @@ def test_cgthwm_on_complex_peg_hole_promotes_through_every_stage_and_logs_it(tmp
     uri = sqlite_uri(tmp_path / "mlflow.db")
     result = run_platform("-m", "ablation=none,curriculum", "method=cgthwm", "env=complex_peg_hole",
                           "env.task_kwargs.dataset_size=3000", "budget=smoke", "curriculum.thresholds=[0,0]",
-                          "curriculum.pool.probability=0", f"tracking.uri={uri}",
+                          "curriculum.pool.probability=0", "hydra/launcher=parallel", f"tracking.uri={uri}",
                           f"hydra.sweep.dir={tmp_path / 'multirun'}", timeout=1500)
     assert result.returncode == 0, result.stderr[-3000:]
     client = MlflowClient(uri)

@@ -81,6 +81,7 @@ def test_curriculum_options_pick_the_tier_and_scale_the_start_offsets(env):
 def test_scripted_insertion_succeeds_on_most_easy_objects():
     import gymnasium as gym
 
+    import platform.tasks.complex_peg_hole.insertion  # noqa: F401  registers ComplexPegInsertion-v1
     from platform.tasks.complex_peg_hole.scripted import insert_held
 
     cfg = compose(["env=insertion"])  # the configured table: the measured 7 of 10 are these objects

@@ -231,7 +231,7 @@ def test_an_experiment_launches_its_matrix_and_make_figures_draws_it(tmp_path):
     """fig6's matrix (4 ablations) at smoke size on the point mass, then ``make figures``."""
     uri = sqlite_uri(tmp_path / "mlflow.db")
     result = run_platform("+experiment=fig6_ablations", "budget=smoke", "seed=0", "env=point_mass_haptic",
-                          f"tracking.uri={uri}", f"hydra.sweep.dir={tmp_path / 'multirun'}")
+                          "hydra/launcher=parallel", f"tracking.uri={uri}", f"hydra.sweep.dir={tmp_path / 'multirun'}")
     assert result.returncode == 0, result.stderr[-3000:]
     runs = MlflowClient(uri).search_runs([MlflowClient(uri).get_experiment_by_name("fig6_ablations").experiment_id])
     assert sorted(r.data.tags["ablation"] for r in runs) == sorted(FIG6_ROWS)

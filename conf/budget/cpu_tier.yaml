@@ -8,7 +8,7 @@ eval_every: 2000
 eval_episodes: 4           # per tier: 12 evaluation episodes of 60 steps
 method_overrides:
   sac: {learning_starts: 1000}
-  ppo: {n_steps: 1200}      # 20 episodes a rollout
+  ppo: {n_steps: 1200, batch_size: 60}  # 20 episodes a rollout, 20 minibatches of one episode
   cgthwm: {haptic_dim: 64}  # and TD-MPC2's values below
   tdmpc2: {model_size: 1, seed_steps: 1000, iterations: 3, num_samples: 64, num_elites: 8, num_pi_trajs: 4,
            batch_size: 64}

@@ -201,7 +201,7 @@ def main(per_tier: int = 2) -> None:
 
 def table(per_tier: int, coupling: str) -> None:
     from platform.bench.scenarios import haptic_env, peg_mass
-    from platform.curriculum import BUCKETS as TIERS
+    from platform.tiers import TIERS
 
     push, free, names, objects = {}, {}, [], []
     for tier in TIERS:

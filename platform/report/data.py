@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from platform.curriculum import BUCKETS as TIERS  # per-tier evaluation metrics: eval/<tier>/success_once
+from platform.tiers import TIERS  # per-tier evaluation metrics: eval/<tier>/success_once
 from platform.report.style import LINESTYLES, METHODS, VARIANT_COLOURS
 
 SUCCESS = "success_once"  # the figures' success rate: an evaluation episode that succeeded at any step

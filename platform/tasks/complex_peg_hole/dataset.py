@@ -31,8 +31,7 @@ import pandas as pd
 from scipy.stats import qmc
 
 from platform.tasks.complex_peg_hole import geometry
-
-TIERS = ("easy", "medium", "hard")
+from platform.tiers import TIERS
 SHAPES = {
     "easy": ("circle", "square", "hexagon", "octagon"),
     "medium": ("circle", "square", "hexagon", "octagon", "rectangle", "pentagon", "triangle"),

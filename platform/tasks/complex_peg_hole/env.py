@@ -46,6 +46,19 @@ def _rot(axis: str, angle: float) -> np.ndarray:
     return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
 
 
+def rotation_4x4(axis: str, angle: float) -> np.ndarray:
+    """The homogeneous rotation by ``angle`` about "x", "y" or "z"."""
+    m = np.eye(4)
+    m[:3, :3] = _rot(axis, angle)
+    return m
+
+
+def translation_4x4(offset) -> np.ndarray:
+    m = np.eye(4)
+    m[:3, 3] = offset
+    return m
+
+
 def tilted(base_rot: np.ndarray, row) -> np.ndarray:
     """The block's rotation: `base_rot` (a heading), then the object's yaw, then its pitch."""
     return base_rot @ _rot("z", np.deg2rad(row["hole_yaw_deg"])) @ _rot("y", np.deg2rad(row["hole_pitch_deg"]))

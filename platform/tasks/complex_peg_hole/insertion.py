@@ -28,7 +28,8 @@ import torch
 from mani_skill.utils.registration import register_env
 from mani_skill.utils.structs import Pose
 
-from platform.tasks.complex_peg_hole.env import INSERTED_DEPTH, PEG_TABLE_MARGIN, ComplexPegHoleEnv
+from platform.tasks.complex_peg_hole.env import (INSERTED_DEPTH, PEG_TABLE_MARGIN, ComplexPegHoleEnv, _rot, rotation_4x4,
+                                                 translation_4x4)
 
 MANISKILL_SCALE = 0.1  # pd_ee_delta_pose: an action of 1 is 0.1 m / 0.1 rad
 FINGER_ROOM = 0.003  # m between each finger and the peg before the grip closes
@@ -42,21 +43,6 @@ REST_QPOS = np.array([0.0, np.pi / 8, 0, -np.pi * 5 / 8, 0, np.pi * 3 / 4, -np.p
 
 def _pose_matrix(p, q) -> np.ndarray:
     return sapien.Pose(np.asarray(p, dtype=np.float64), np.asarray(q, dtype=np.float64)).to_transformation_matrix()
-
-
-def _rotation(axis: int, angle: float) -> np.ndarray:
-    """The 4x4 rotation by ``angle`` about x, y or z (0, 1, 2), right-handed."""
-    c, s = np.cos(angle), np.sin(angle)
-    i, j = {0: (1, 2), 1: (2, 0), 2: (0, 1)}[axis]
-    m = np.eye(4)
-    m[i, i], m[i, j], m[j, i], m[j, j] = c, -s, s, c
-    return m
-
-
-def _translation(p) -> np.ndarray:
-    m = np.eye(4)
-    m[:3, 3] = p
-    return m
 
 
 @register_env("ComplexPegInsertion-v1", max_episode_steps=60)
@@ -96,11 +82,11 @@ class ComplexPegInsertionEnv(ComplexPegHoleEnv):
         magnitude = low + (high - low) * rng.uniform(size=5)
         dy, dz, tilt_y, tilt_z, roll = magnitude * np.where(rng.uniform(size=5) < 0.5, -1.0, 1.0)
         shape = self.shapes[0]
-        turn = _rotation(1, tilt_y * self.max_tilt) @ _rotation(2, tilt_z * self.max_tilt) @ _rotation(
-            0, roll * self.max_roll * (float(self.symmetry[0]) > 0))
+        turn = (rotation_4x4("y", tilt_y * self.max_tilt) @ rotation_4x4("z", tilt_z * self.max_tilt)
+                @ rotation_4x4("x", roll * self.max_roll * (float(self.symmetry[0]) > 0)))
         # The peg in the TCP frame: gripped GRIP_POINT of its half length behind its centre, its z
         # opposite the TCP's (the TCP's z points down, the hole frame's z up).
-        in_hand = _translation([GRIP_POINT * shape.peg_half_length, 0, 0]) @ _rotation(0, np.pi)
+        in_hand = translation_4x4([GRIP_POINT * shape.peg_half_length, 0, 0]) @ rotation_4x4("x", np.pi)
         peg_start = self._peg_start(shape, dy, dz, turn)
         # A hole pointing down puts the start low: lift the (kinematic) block until hand and peg clear the table.
         lift = max(0.0, MIN_TCP_HEIGHT - (peg_start @ np.linalg.inv(in_hand))[2, 3],
@@ -134,8 +120,8 @@ class ComplexPegInsertionEnv(ComplexPegHoleEnv):
     def _peg_start(self, shape, dy: float, dz: float, turn: np.ndarray) -> np.ndarray:
         """The head standoff before the face and off the axis by (dy, dz), the peg turned about its head."""
         goal = self.goal_pose.sp.to_transformation_matrix()  # the peg's pose with its head at the hole centre
-        head = _translation([shape.peg_half_length, 0, 0])
-        head_start = goal @ head @ _translation([-(shape.block_half_depth + self.standoff), dy * self.max_offset,
+        head = translation_4x4([shape.peg_half_length, 0, 0])
+        head_start = goal @ head @ translation_4x4([-(shape.block_half_depth + self.standoff), dy * self.max_offset,
                                                  dz * self.max_offset])
         return head_start @ turn @ np.linalg.inv(head)
 
@@ -198,8 +184,7 @@ class ComplexPegInsertionEnv(ComplexPegHoleEnv):
         root = self.px_robot.get_root_pose().to_transformation_matrix()
         tcp = np.linalg.inv(root) @ self.px_tcp.entity_pose.to_transformation_matrix()
         target = np.eye(4)
-        target[:3, :3] = _rotation(0, rotation[0])[:3, :3] @ _rotation(1, rotation[1])[:3, :3] @ _rotation(
-            2, rotation[2])[:3, :3] @ tcp[:3, :3]
+        target[:3, :3] = _rot("x", rotation[0]) @ _rot("y", rotation[1]) @ _rot("z", rotation[2]) @ tcp[:3, :3]
         target[:3, 3] = tcp[:3, 3] + position
         qpos = self.px_robot.get_qpos()
         result, reached, _ = kinematics.pmodel.compute_inverse_kinematics(

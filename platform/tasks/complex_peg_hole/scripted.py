@@ -14,6 +14,8 @@ import argparse
 import numpy as np
 import sapien
 
+from platform.tasks.complex_peg_hole.env import rotation_4x4, translation_4x4
+
 POS_SCALE, ROT_SCALE = 0.1, 0.1  # pd_ee_delta_pose: an action of 1 moves 0.1 m / turns 0.1 rad
 GAIN = 3.0  # > 1: the arm sags under the peg each step, a plain delta would leave that error
 KI = 0.3  # integral gain of the axis servo (per step), for the sag that the P part leaves
@@ -108,12 +110,12 @@ def align_and_push(env, steps: int, max_steps: int, to_env_action=None, line_up:
     if period > 0:
         tcp_now = _matrix(tcp_link.entity_pose)
         grip = np.linalg.inv(_matrix(peg.pose)) @ tcp_now
-        candidates = [goal @ _rotation_x(k * period) for k in range(-int(np.ceil(np.pi / period)),
+        candidates = [goal @ rotation_4x4("x", k * period) for k in range(-int(np.ceil(np.pi / period)),
                                                                       int(np.ceil(np.pi / period)) + 1)]
         goal = min(candidates, key=lambda g: np.linalg.norm(_rotvec((g @ grip)[:3, :3] @ tcp_now[:3, :3].T)))
     # Phase 1: bring the peg onto the hole axis 3 cm before the face, turned to the hole.
     tau = float(base.rows[0]["clearance_mm"]) / 1000
-    standoff = goal @ _translation([-(depth + 0.03), 0, 0])
+    standoff = goal @ translation_4x4([-(depth + 0.03), 0, 0])
     while line_up and steps < max_steps:
         tcp_now = _matrix(tcp_link.entity_pose)
         grip = np.linalg.inv(_matrix(peg.pose)) @ tcp_now  # re-measured: corrects slip in the fingers
@@ -125,7 +127,7 @@ def align_and_push(env, steps: int, max_steps: int, to_env_action=None, line_up:
     # Phase 2: servo the head onto the axis (P plus integral, which removes the arm's sag under
     # load) and advance along the axis only while the head is within half the clearance of it.
     integral = np.zeros(2)
-    head_offset = _translation([half_length, 0, 0])
+    head_offset = translation_4x4([half_length, 0, 0])
     goal_head_x = half_length  # the goal puts the head at the hole centre, the face at -depth from it
     while steps < max_steps:
         tcp_now = _matrix(tcp_link.entity_pose)
@@ -138,26 +140,13 @@ def align_and_push(env, steps: int, max_steps: int, to_env_action=None, line_up:
         aligned = entered or np.linalg.norm(lateral) < 0.5 * tau
         advance = min(entered_push_step if entered else PUSH_STEP, goal_head_x + 0.01 - head[0]) if aligned else 0.0
         correction = np.array([advance, *(-KI * integral)])  # the P part is in _action_towards
-        peg_target = goal @ _translation([head[0] - goal_head_x, 0, 0]) @ _translation(correction)
+        peg_target = goal @ translation_4x4([head[0] - goal_head_x, 0, 0]) @ translation_4x4(correction)
         action, _, _ = _action_towards(tcp_now, peg_target @ grip, max_step=0.01)
         _, _, _, _, info = step(action)
         steps += 1
         if bool(info["success"][0]):
             return True
     return False
-
-
-def _rotation_x(angle: float) -> np.ndarray:
-    c, s = np.cos(angle), np.sin(angle)
-    m = np.eye(4)
-    m[1:3, 1:3] = [[c, -s], [s, c]]
-    return m
-
-
-def _translation(p) -> np.ndarray:
-    m = np.eye(4)
-    m[:3, 3] = p
-    return m
 
 
 def main() -> None:
