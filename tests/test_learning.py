@@ -1,6 +1,5 @@
 """World-model agents learn: TD-MPC2 (small) and TD-MPC on the built-in PointMass-v0, through the
 platform (real runs into MLflow), with fixed seeds; then a checkpoint resumes where it stopped."""
-import numpy as np
 import pytest
 from mlflow.tracking import MlflowClient
 
@@ -25,21 +24,13 @@ def toy_runs(tmp_path_factory):
 
 
 def random_policy_return(episodes: int = 10) -> float:
+    from platform.bench.floor import FixedPolicy
     from platform.cli import compose
     from platform.loop import evaluate
     from platform.tasks import make_env
 
-    class Random:
-        rng = np.random.default_rng(0)
-
-        def reset(self, explore):
-            pass
-
-        def act(self, obs, explore):
-            return self.rng.uniform(-1, 1, 2).astype(np.float32)
-
     cfg = compose(["env=point_mass"])
-    return evaluate(Random(), make_env(cfg.env), episodes, cfg.env.eval_seed)["eval/return"]
+    return evaluate(FixedPolicy("random", 2), make_env(cfg.env), episodes, cfg.env.eval_seed)["eval/return"]
 
 
 def test_world_models_beat_a_random_policy_by_a_wide_margin(toy_runs):

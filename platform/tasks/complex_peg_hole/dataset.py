@@ -32,6 +32,7 @@ from scipy.stats import qmc
 
 from platform.tasks.complex_peg_hole import geometry
 from platform.tiers import TIERS
+
 SHAPES = {
     "easy": ("circle", "square", "hexagon", "octagon"),
     "medium": ("circle", "square", "hexagon", "octagon", "rectangle", "pentagon", "triangle"),

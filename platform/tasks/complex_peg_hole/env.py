@@ -37,7 +37,7 @@ def _quat_from_matrix(rot: np.ndarray) -> np.ndarray:
     return np.asarray(mat2quat(rot), dtype=np.float32)
 
 
-def _rot(axis: str, angle: float) -> np.ndarray:
+def rotation_3x3(axis: str, angle: float) -> np.ndarray:
     c, s = np.cos(angle), np.sin(angle)
     if axis == "x":
         return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
@@ -49,7 +49,7 @@ def _rot(axis: str, angle: float) -> np.ndarray:
 def rotation_4x4(axis: str, angle: float) -> np.ndarray:
     """The homogeneous rotation by ``angle`` about "x", "y" or "z"."""
     m = np.eye(4)
-    m[:3, :3] = _rot(axis, angle)
+    m[:3, :3] = rotation_3x3(axis, angle)
     return m
 
 
@@ -61,7 +61,8 @@ def translation_4x4(offset) -> np.ndarray:
 
 def tilted(base_rot: np.ndarray, row) -> np.ndarray:
     """The block's rotation: `base_rot` (a heading), then the object's yaw, then its pitch."""
-    return base_rot @ _rot("z", np.deg2rad(row["hole_yaw_deg"])) @ _rot("y", np.deg2rad(row["hole_pitch_deg"]))
+    return (base_rot @ rotation_3x3("z", np.deg2rad(row["hole_yaw_deg"]))
+            @ rotation_3x3("y", np.deg2rad(row["hole_pitch_deg"])))
 
 
 def resting_height(rot: np.ndarray, half_width: float) -> float:
@@ -76,7 +77,7 @@ def goal_clearance_lift(rot: np.ndarray, centre_height: float, shape, size: floa
     """How far to raise a block (rotation `rot`, centre at `centre_height`) so that the peg at the
     goal, and the fingers that hold its tail, stay PEG_TABLE_MARGIN above the table: a steep hole
     would otherwise point its peg into the table."""
-    roll = _rot("x", shape.roll)
+    roll = rotation_3x3("x", shape.roll)
     head = np.array([0.0, *shape.opening])
     corners = np.array([[x, y, z] for x in (-2 * shape.peg_half_length, 0.0) for y in (-size, size)
                         for z in (-size, size)])  # the peg's box, head at the hole centre
@@ -136,7 +137,7 @@ class ComplexPegHoleEnv(PerturbedPegInsertionSideEnv):
         self.peg_head_inner_offsets = Pose.create_from_pq(p=torch.cat([half_lengths[:, None], inner], dim=1))
         # The hole frame: at the opening's centre, turned by the roll so that an aligned peg enters.
         openings = torch.tensor([[0.0, *s.opening] for s in self.shapes], dtype=torch.float32)
-        rolls = torch.tensor(np.array([_quat_from_matrix(_rot("x", s.roll)) for s in self.shapes]))
+        rolls = torch.tensor(np.array([_quat_from_matrix(rotation_3x3("x", s.roll)) for s in self.shapes]))
         self.box_hole_offsets = Pose.create_from_pq(p=openings, q=rolls)
         self.box_hole_radii = torch.tensor(
             [s.hole.exterior.distance(s.hole.centroid) for s in self.shapes], dtype=torch.float32).to(self.device)

@@ -28,8 +28,8 @@ import torch
 from mani_skill.utils.registration import register_env
 from mani_skill.utils.structs import Pose
 
-from platform.tasks.complex_peg_hole.env import (INSERTED_DEPTH, PEG_TABLE_MARGIN, ComplexPegHoleEnv, _rot, rotation_4x4,
-                                                 translation_4x4)
+from platform.tasks.complex_peg_hole.env import (INSERTED_DEPTH, PEG_TABLE_MARGIN, ComplexPegHoleEnv, rotation_3x3,
+                                                 rotation_4x4, translation_4x4)
 
 MANISKILL_SCALE = 0.1  # pd_ee_delta_pose: an action of 1 is 0.1 m / 0.1 rad
 FINGER_ROOM = 0.003  # m between each finger and the peg before the grip closes
@@ -184,7 +184,8 @@ class ComplexPegInsertionEnv(ComplexPegHoleEnv):
         root = self.px_robot.get_root_pose().to_transformation_matrix()
         tcp = np.linalg.inv(root) @ self.px_tcp.entity_pose.to_transformation_matrix()
         target = np.eye(4)
-        target[:3, :3] = _rot("x", rotation[0]) @ _rot("y", rotation[1]) @ _rot("z", rotation[2]) @ tcp[:3, :3]
+        turn = rotation_3x3("x", rotation[0]) @ rotation_3x3("y", rotation[1]) @ rotation_3x3("z", rotation[2])
+        target[:3, :3] = turn @ tcp[:3, :3]
         target[:3, 3] = tcp[:3, 3] + position
         qpos = self.px_robot.get_qpos()
         result, reached, _ = kinematics.pmodel.compute_inverse_kinematics(
