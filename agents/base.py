@@ -14,8 +14,9 @@ class Agent(Protocol):
         """An action in [-1, 1]^m; ``explore`` False gives the evaluation (deterministic) action."""
 
     def observe(self, obs: dict, action: np.ndarray, reward: float, next_obs: dict,
-                terminated: bool, truncated: bool) -> None:
-        """Records one transition; ``action`` is what ``act`` returned for ``obs``."""
+                terminated: bool, truncated: bool, info: dict) -> None:
+        """Records one transition; ``action`` is what ``act`` returned for ``obs``, ``info`` the
+        step's (its ``stage``, where the env has stages, is what DEMO³ rewards)."""
 
     def update(self) -> dict[str, float]:
         """Learns from what it has observed (as many updates as are due); returns metrics."""

@@ -85,6 +85,34 @@ class CGTHWM(TDMPC2):
     haptic_dim: PositiveInt
 
 
+class MoDem(TDMPC2):
+    name: Literal["modem"]
+    demo_path: Annotated[str, Field(min_length=1)]
+    demo_count: PositiveInt
+    bc_iterations: NonNegativeInt | None
+    bc_lr: Positive
+    bc_validation_every: NonNegativeInt
+    demo_fraction: Annotated[list[Annotated[float, Field(ge=0)]], Field(min_length=3, max_length=3)]  # from, to, steps
+    handover_steps: NonNegativeInt
+
+    @model_validator(mode="after")
+    def _demo_schedule(self):
+        start, end, steps = self.demo_fraction
+        if start > 1 or end > 1 or steps != int(steps):
+            raise ValueError(f"demo_fraction {self.demo_fraction}: two fractions in [0, 1], then a number of env steps")
+        if self.bc_validation_every and self.demo_count < 2:
+            raise ValueError("bc_validation_every holds out one demo: it needs demo_count >= 2")
+        return self
+
+
+class DEMO3(MoDem):
+    name: Literal["demo3"]
+    num_stages: PositiveInt
+    disc_dim: PositiveInt
+    disc_lr: Positive
+    reward_learning: Literal["discriminator", "stage_only"]
+
+
 class TDMPC(Params):
     name: Literal["tdmpc"]
     latent_dim: PositiveInt
@@ -159,4 +187,6 @@ class PPO(Params):
         return self
 
 
-PARAMS: dict[str, type[Params]] = {"cgthwm": CGTHWM, "sac": SAC, "ppo": PPO, "tdmpc2": TDMPC2, "tdmpc": TDMPC}
+PARAMS: dict[str, type[Params]] = {"cgthwm": CGTHWM, "sac": SAC, "ppo": PPO, "tdmpc2": TDMPC2, "tdmpc": TDMPC,
+                                   "modem": MoDem, "demo3": DEMO3}
+DEMO_PARAMS = MoDem  # the methods that learn from demonstrations: its subclasses

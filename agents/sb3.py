@@ -81,10 +81,12 @@ COUNTERS = ("num_timesteps", "_n_updates", "_current_progress_remaining")  # SB3
 
 
 class SB3Agent:
-    def __init__(self, name: str, obs_space: gym.spaces.Dict, action_space: gym.spaces.Box,
+    resolved_params = staticmethod(dict)  # SB3's values are all explicit
+
+    def __init__(self, obs_space: gym.spaces.Dict, action_space: gym.spaces.Box,
                  params: dict, seed: int, device: str = "cpu"):
         params = dict(params)
-        params.pop("name", None)
+        name = params.pop("name")  # sac | ppo
         net_arch = list(params.pop("net_arch"))
         flat_space = gym.spaces.Box(-np.inf, np.inf, (flat_dim(obs_space),), np.float32)
         env = _Spaces(flat_space, action_space)
@@ -139,7 +141,7 @@ class SB3Agent:
         # The Gaussian is unbounded: the env gets the clipped action, the buffer the sample.
         return np.clip(self._pending[0], self.model.action_space.low, self.model.action_space.high)
 
-    def observe(self, obs, action, reward, next_obs, terminated, truncated) -> None:
+    def observe(self, obs, action, reward, next_obs, terminated, truncated, info) -> None:
         self.steps += 1
         if self.name == "sac":
             self.model.replay_buffer.add(flatten_obs(obs)[None], flatten_obs(next_obs)[None],

@@ -116,6 +116,8 @@ class WorldModel(nn.Module):
 
 
 class TDMPC2Agent(WorldModelAgent):
+    resolved_params = staticmethod(resolved_params)
+
     def __init__(self, obs_space, action_space, params: dict, seed: int, device: str = "cpu",
                  encoder: nn.Module | None = None):
         cfg = resolved_params(params)

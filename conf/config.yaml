@@ -1,6 +1,6 @@
 # One job = one tracked run. Every value a run depends on is in this tree.
 defaults:
-  - method: cgthwm         # the paper's method; baselines: sac, ppo, tdmpc2, tdmpc
+  - method: cgthwm         # the paper's method; baselines: sac, ppo, tdmpc2, tdmpc, modem, demo3
   - env: peg_insertion_side
   - curriculum: contact_geometry
   - ablation: none
@@ -13,6 +13,9 @@ seed: 0
 device: auto               # torch device for the agent: auto (cuda when the job has a GPU) | cpu | cuda
 torch_threads: null        # null: torch's default, or cores // launch.max_parallel with hydra/launcher=parallel
 resume: auto               # auto: skip jobs whose run finished, continue unfinished ones in the same run; never
+demos:                     # demonstrations, for the methods that learn from them (modem, demo3)
+  path: demos/${env.name}.h5   # from `python -m platform.demos record env=NAME count=N` (ManiSkill's trajectory format)
+  count: 10                # episodes used (the paper: 10 for DEMO³ and MoDem)
 checkpoint:                # every method: networks, optimizers, replay buffer, RNG states, the loop's step
   every: ${budget.eval_every}   # env steps between checkpoints (also on SIGTERM/SIGUSR2 and at the end); 0: only those
   path: ${hydra:runtime.output_dir}/checkpoint.pt

@@ -165,10 +165,6 @@ def declared_matrix(group_selection: list[str], overrides: list[str]) -> list[st
         raise UsageError(str(exc)) from None
     params = cfg.hydra.sweeper.params
     given = {item.partition("=")[0].lstrip("+~") for item in overrides}
-    missing = [m for m in cfg.experiment.methods if m not in params.method.split(",")]
-    if missing and "method" not in given:
-        print(f"preflight: {cfg.experiment.name} declares {', '.join(missing)}, not implemented yet: not launched, "
-              "and reported missing by make figures", file=sys.stderr)
     return [f"{key}={value}" for key, value in params.items() if key not in given]
 
 
@@ -200,6 +196,15 @@ def _check_checkpoint(path, what: str) -> None:
         check_readable(path)
     except CheckpointError as exc:
         raise UsageError(f"{what}: {exc}") from None
+
+
+def _check_demos(cfg) -> None:
+    from platform.demos import DemoError, check
+
+    try:
+        check(cfg)
+    except DemoError as exc:
+        raise UsageError(f"demos: {exc}") from None
 
 
 def method_lineage(name: str) -> list[str]:
@@ -321,6 +326,8 @@ def preflight(argv: list[str]) -> list[str]:
             _check_sweep_size(len(jobs), cfg.launch.max_jobs)
         if cfg.checkpoint.resume:
             _check_checkpoint(cfg.checkpoint.resume, "checkpoint.resume")
+        if "demo_path" in cfg.method:  # a method that learns from demonstrations
+            _check_demos(cfg)
         uri = tracking.resolve_uri(cfg.tracking.uri)
         if uri not in checked_uris:
             tracking.check_reachable(uri)

@@ -55,12 +55,10 @@ def outside_design(cfg) -> bool:
 
 
 def experiment_matrix(experiment) -> dict[str, str]:
-    """An experiment's jobs (conf/experiment/) as Hydra sweep parameters: its methods that exist
-    (the others are reported missing by ``make figures``), its ablations, seeds 0..seeds-1. A sweep is
-    a product: the jobs of pairs outside ``experiment_pairs`` start, log nothing and end (``outside_design``)."""
-    from agents import AGENTS
-
-    methods = [m for m in experiment.methods if m in AGENTS]
+    """An experiment's jobs (conf/experiment/) as Hydra sweep parameters: its methods, its ablations,
+    seeds 0..seeds-1. A sweep is a product: the jobs of pairs outside ``experiment_pairs`` start, log
+    nothing and end (``outside_design``)."""
+    methods = list(experiment.methods)
     ablations = list(dict.fromkeys(a for _, a in experiment_pairs(experiment)))
     return {"method": ",".join(methods), "ablation": ",".join(ablations),
             "seed": ",".join(str(s) for s in range(experiment.seeds))}

@@ -177,7 +177,7 @@ def train(cfg: DictConfig, run, stop) -> float:
             # Collect one transition.
             action = agent.act(obs, explore=True)
             next_obs, reward, terminated, truncated, info = env.step(action)
-            agent.observe(obs, action, float(reward), next_obs, terminated, truncated)
+            agent.observe(obs, action, float(reward), next_obs, terminated, truncated, info)
             episode_return += float(reward)
             episode_len += 1
             episode_success = episode_success or bool(info["success"])

@@ -72,6 +72,7 @@ class Env(Group):
     id: str
     max_episode_steps: PositiveInt
     eval_seed: NonNegativeInt
+    num_stages: PositiveInt | None = None  # task stages in info["stage"] before success; None: none
     obs_mode: Literal["state"] | None = None
     control_mode: Literal["pd_ee_delta_pose", "pd_ee_delta_pos", "pd_ee_pose", "pd_joint_delta_pos",
                           "pd_joint_pos", "pd_joint_vel", "pd_ee_target_delta_pose",
@@ -165,9 +166,6 @@ class Experiment(Group):
         if unknown:
             raise ValueError(f"experiment.ablations: {', '.join(unknown)} not in conf/ablation/ "
                              f"(known: {', '.join(known)})")
-        if not any(m in PARAMS for m in self.methods):
-            raise ValueError(f"experiment.methods: none of {', '.join(self.methods)} is implemented yet "
-                             f"(implemented: {', '.join(PARAMS)})")
         return self
 
 
@@ -201,6 +199,11 @@ class Tracking(Group):
     uri: str | None
     experiment: Annotated[str, Field(min_length=1)]
     flush_every_s: NonNegative
+
+
+class Demos(Group):
+    path: Annotated[str, Field(min_length=1)]
+    count: PositiveInt
 
 
 class Checkpoint(Group):
@@ -246,6 +249,7 @@ class Job(Group):
     device: Annotated[str, Field(pattern=r"^(auto|cpu|cuda(:\d+)?)$")]
     torch_threads: PositiveInt | None
     resume: Literal["auto", "never"]
+    demos: Demos
     checkpoint: Checkpoint
     launch: Launch
     experiment: Experiment | None = None  # only with +experiment=NAME

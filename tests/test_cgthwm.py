@@ -39,7 +39,7 @@ def test_gradients_reach_the_haptic_encoder_and_the_fusion():
     for t in range(40):
         next_obs = observation(rng)
         agent.observe(obs, rng.uniform(-1, 1, 7).astype(np.float32), float(rng.standard_normal()), next_obs,
-                      False, t % 20 == 19)
+                      False, t % 20 == 19, {})
         obs = next_obs
     agent.update()
     encoder = agent.model._encoder

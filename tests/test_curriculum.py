@@ -273,7 +273,7 @@ def test_every_replay_agent_trains_on_stage_mixed_batches(name):
         agent.set_replay_stage(stage)
         for t in range(60):
             obs = {k: rng.standard_normal(s.shape).astype(np.float32) for k, s in obs_space.spaces.items()}
-            agent.observe(obs, rng.uniform(-1, 1, 2).astype(np.float32), 0.0, obs, False, t % 20 == 19)
+            agent.observe(obs, rng.uniform(-1, 1, 2).astype(np.float32), 0.0, obs, False, t % 20 == 19, {})
     buffer = agent.model.replay_buffer if name == "sac" else agent.buffer
     metrics = agent.update()
     assert metrics and all(np.isfinite(v) for v in metrics.values())

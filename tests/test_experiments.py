@@ -1,5 +1,5 @@
 """The paper's experiments (conf/experiment/): each declares its matrix, the preflight expands it,
-the command line narrows it, and declared methods that do not exist yet are not launched."""
+and the command line narrows it."""
 from __future__ import annotations
 
 import pytest
@@ -24,11 +24,31 @@ def values(job_list, key: str) -> set[str]:
     return {o.partition("=")[2] for job in job_list for o in job if o.partition("=")[0] == key}
 
 
-def test_fig4_launches_every_implemented_method_for_five_seeds(uri):
-    flags, job_list = jobs(["+experiment=fig4_complex_peg_hole", "budget=smoke", f"tracking.uri={uri}"])
+def demo_meta(tmp_path, env_cfg) -> str:
+    """A demo file's json for ``env_cfg``: all the preflight reads of it (the jobs never start here)."""
+    import json
+
+    from platform.demos import expected_shapes
+
+    path = tmp_path / "demos.h5"
+    path.write_bytes(b"")
+    shapes = {k: v or [43] for k, v in expected_shapes(env_cfg).items()}
+    path.with_suffix(".json").write_text(json.dumps({
+        "env_info": {"env_id": env_cfg.id}, "episodes": [{"episode_id": i} for i in range(10)],
+        "observation_shapes": shapes, "platform_env": {"id": env_cfg.id, "control_mode": env_cfg.control_mode,
+                                                       "reward_mode": env_cfg.reward_mode}}))
+    return str(path)
+
+
+def test_fig4_launches_the_seven_methods_for_five_seeds(uri, tmp_path):
+    argv = ["+experiment=fig4_complex_peg_hole", "budget=smoke", f"tracking.uri={uri}"]
+    with pytest.raises(cli.UsageError, match="demos: .* does not exist; record it with"):
+        cli.preflight(argv + [f"demos.path={tmp_path / 'none.h5'}"])  # DEMO³ and MoDem need demos of this env
+    argv.append(f"demos.path={demo_meta(tmp_path, cli.compose(argv[:1]).env)}")
+    flags, job_list = jobs(argv)
     assert "--multirun" in flags
-    assert values(job_list, "method") == set(AGENTS) == {"cgthwm", "tdmpc2", "tdmpc", "sac", "ppo"}
-    assert values(job_list, "seed") == {"0", "1", "2", "3", "4"} and len(job_list) == 25
+    assert values(job_list, "method") == set(AGENTS) == {"cgthwm", "tdmpc2", "demo3", "modem", "tdmpc", "sac", "ppo"}
+    assert values(job_list, "seed") == {"0", "1", "2", "3", "4"} and len(job_list) == 35
     cfg, _, _ = cli.compose_job(job_list[0])
     assert cfg.env.id == "ComplexPegHole-v1" and cfg.budget.name == "smoke"  # the command line's budget wins
     assert cfg.tracking.experiment == "fig4_complex_peg_hole" and "modem" in cfg.experiment.methods
@@ -62,7 +82,7 @@ def test_the_command_line_narrows_the_declared_matrix(uri):
     (["experiment=fig6_ablations"], "write +experiment=fig6_ablations"),
     (["+experiment=fig99"], "unknown experiment 'fig99': choose one of cpu_claims, fig4_complex_peg_hole, fig5_peg_insertion_side"),
     (["+experiment=fig6_ablations", "experiment.ablations=[none,nope]"], "nope not in conf/ablation/"),
-    (["+experiment=fig6_ablations", "experiment.methods=[modem]"], "none of modem is implemented yet"),
+    (["+experiment=fig6_ablations", "experiment.methods=[dreamer]"], "experiment.methods.0='dreamer'"),
     (["+experiment=fig6_ablations", "experiment.seeds=0"], "experiment.seeds=0"),
     (["+experiment=cpu_claims", "+experiment.ablations_of.ppo=[none]"], "ppo not in experiment.methods"),
 ])

@@ -1,5 +1,6 @@
 """World-model agents learn: TD-MPC2 (small) and TD-MPC on the built-in PointMass-v0, through the
-platform (real runs into MLflow), with fixed seeds; then a checkpoint resumes where it stopped."""
+platform (real runs into MLflow), with fixed seeds; then a checkpoint resumes where it stopped; and
+MoDem and DEMO³ seed their replay from the expert's demonstrations."""
 import pytest
 from mlflow.tracking import MlflowClient
 
@@ -56,3 +57,40 @@ def test_a_checkpoint_resumes_at_its_step(toy_runs):
     history = client.get_metric_history(resumed[0].info.run_id, "train/episode_return")
     assert [m.step for m in history] == [2550, 2600]  # two more 50-step episodes, after step 2500
     assert [m.step for m in client.get_metric_history(resumed[0].info.run_id, "eval/return")] == [2600]
+
+
+@pytest.fixture(scope="module")
+def demo_runs(toy_runs, tmp_path_factory):
+    """MoDem and DEMO³ on the toy with 10 expert demos, through the seed phase (500 steps) and a little
+    past it; TD-MPC2's run of ``toy_runs`` is their baseline."""
+    from platform.cli import compose
+    from platform.demos import record
+
+    tmp, uri, client, _ = toy_runs
+    demos = tmp_path_factory.mktemp("toy_demos") / "point_mass.h5"
+    record(compose(["env=point_mass"]), 10, demos, seed=0)
+    jobs = {m: start_platform(f"method={m}", "env=point_mass", "budget=toy", "budget.total_steps=600",
+                              "budget.eval_every=600", "seed=0", "torch_threads=1", f"demos.path={demos}",
+                              f"tracking.uri={uri}", f"hydra.run.dir={tmp / m}", log=tmp / f"{m}.log")
+            for m in DEMO_METHODS}
+    for method, job in jobs.items():
+        assert job.wait(timeout=1200) == 0, (tmp / f"{method}.log").read_text()[-3000:]
+    runs = client.search_runs([client.get_experiment_by_name("point_mass").experiment_id])
+    return {r.data.tags["method"]: r for r in runs if r.data.tags["method"] in DEMO_METHODS}
+
+
+DEMO_METHODS = ("modem", "demo3")
+
+
+def seed_phase_success(client, run) -> float:
+    history = client.get_metric_history(run.info.run_id, "train/success_once")
+    return sum(m.value for m in history if m.step <= 500) / len([m for m in history if m.step <= 500])
+
+
+def test_demonstrations_seed_the_replay_with_successes_that_random_seeding_does_not_find(toy_runs, demo_runs):
+    _, _, client, runs = toy_runs
+    baseline = seed_phase_success(client, runs["tdmpc2"])  # uniform random actions for 500 steps
+    assert baseline <= 0.1
+    for method, run in demo_runs.items():
+        assert seed_phase_success(client, run) >= 0.5 + baseline, method  # the clone of the expert acts
+        assert [m.step for m in client.get_metric_history(run.info.run_id, "eval/return")] == [600]

@@ -35,8 +35,8 @@ def drive(agent, env, obs, first: int, last: int, stages: dict):
         if step in stages:
             agent.set_replay_stage(stages[step])
         action = agent.act(obs, explore=True)
-        next_obs, reward, terminated, truncated, _ = env.step(action)
-        agent.observe(obs, action, float(reward), next_obs, terminated, truncated)
+        next_obs, reward, terminated, truncated, info = env.step(action)
+        agent.observe(obs, action, float(reward), next_obs, terminated, truncated, info)
         agent.update()
         actions.append(np.array(action))
         if terminated or truncated:

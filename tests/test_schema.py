@@ -77,9 +77,17 @@ def bad_values(annotation, constraints) -> list[str]:
     return sorted(set(values))
 
 
+def own_fields(model) -> dict:
+    """A method's fields, less those it inherits from another method's schema (CG-THWM, MoDem and
+    DEMO³ build on TD-MPC2's): the same definitions, checked once there, not once per heir."""
+    parent = model.__base__
+    inherited = set(parent.model_fields) if parent in PARAMS.values() else set()
+    return {name: field for name, field in model.model_fields.items() if name not in inherited}
+
+
 def cases():
     for model, prefix, base in GROUPS:
-        for name, field in model.model_fields.items():
+        for name, field in own_fields(model).items():
             key = f"{prefix}.{name}" if prefix else name
             if key in SKIP or (model is schema.SlurmLauncher and name in schema.Launcher.model_fields):
                 continue

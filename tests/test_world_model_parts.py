@@ -125,7 +125,7 @@ def _fill(buffer_or_agent, steps: int, episode: int, seed: int = 0, reward_scale
         if isinstance(buffer_or_agent, ReplayBuffer):
             buffer_or_agent.add(*args, done)
         else:
-            buffer_or_agent.observe(*args, False, done)
+            buffer_or_agent.observe(*args, False, done, {})
         obs = {"state": rng.standard_normal(43).astype(np.float32)} if done else next_obs
 
 

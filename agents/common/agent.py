@@ -20,6 +20,8 @@ def stream(explore: bool) -> str:
 
 
 class WorldModelAgent:
+    resolved_params = staticmethod(dict)  # a subclass whose config leaves values null derives them here
+
     @property
     def parameter_count(self) -> int:
         return param_count(self.model)
@@ -49,8 +51,9 @@ class WorldModelAgent:
     def set_replay_stage(self, stage: int) -> None:
         self.buffer.stage = stage
 
-    def observe(self, obs, action, reward, next_obs, terminated, truncated) -> None:
-        self.buffer.add(obs, action, reward, next_obs, terminated or truncated)
+    def observe(self, obs, action, reward, next_obs, terminated, truncated, info) -> None:
+        # envs without task stages (PushCube) are at stage 0 throughout
+        self.buffer.add(obs, action, reward, next_obs, terminated or truncated, int(info.get("stage", 0)))
         self.steps += 1
         if terminated or truncated:
             self.planner.reset("train")
@@ -61,8 +64,12 @@ class WorldModelAgent:
         if self.steps < self.seed_steps:
             return {}
         for _ in range(self.seed_steps if self.steps == self.seed_steps else 1):
-            metrics = self.learn(self.buffer.sample(self.cfg["batch_size"], self.device))
+            metrics = self.learn(self.sample_batch())
         return metrics
+
+    def sample_batch(self) -> dict:
+        """The next training batch (MoDem and DEMO³ mix demos into it)."""
+        return self.buffer.sample(self.cfg["batch_size"], self.device)
 
     def state_dict(self) -> dict:
         return {"model": self.model.state_dict(), "steps": self.steps, "buffer": self.buffer.state_dict(),

@@ -1,8 +1,9 @@
 """Replay of sub-trajectories: what every world-model agent trains on.
 
-Slot i holds the observation o_i, and, unless o_i ends its episode, the action a_i taken there
-and the reward r_i received. A sample is H+1 consecutive observations of one episode with the H
-actions and rewards between them, as (H+1, B, ...) and (H, B, ...) tensors. Priorities
+Slot i holds the observation o_i, and, unless o_i ends its episode, the action a_i taken there,
+the reward r_i received and the task stage reached by it (``task_stage``, the step's
+``info["stage"]``; DEMO³ rewards from it, the others ignore it). A sample is H+1 consecutive
+observations of one episode with the H actions and rewards between them, as (H+1, B, ...) and (H, B, ...) tensors. Priorities
 (TD-MPC's prioritized replay) are optional; without them sampling is uniform.
 """
 from __future__ import annotations
@@ -18,6 +19,7 @@ class ReplayBuffer:
         self.obs = {k: np.zeros((capacity, *shape), np.float32) for k, shape in obs_shapes.items()}
         self.action = np.zeros((capacity, action_dim), np.float32)
         self.reward = np.zeros(capacity, np.float32)
+        self.task_stage = np.zeros(capacity, np.int8)
         self.has_action = np.zeros(capacity, bool)
         self.episode = np.full(capacity, -1, np.int64)
         self.size = self.cursor = self.episode_count = 0
@@ -27,27 +29,28 @@ class ReplayBuffer:
         self.priority = np.zeros(capacity, np.float64) if prioritized else None
         self.last_indices: np.ndarray | None = None
 
-    def _write(self, obs: dict, action=None, reward: float = 0.0) -> None:
+    def _write(self, obs: dict, action=None, reward: float = 0.0, task_stage: int = 0) -> None:
         i = self.cursor
         for key, store in self.obs.items():
             store[i] = obs[key]
         self.has_action[i] = action is not None
         if action is not None:
-            self.action[i], self.reward[i] = action, reward
+            self.action[i], self.reward[i], self.task_stage[i] = action, reward, task_stage
         self.episode[i] = self.episode_count
         if self.prioritized:
             self.priority[i] = self.priority[: self.size].max() if self.size else 1.0
         self.cursor = (i + 1) % self.capacity
         self.size = min(self.size + 1, self.capacity)
 
-    def add(self, obs: dict, action: np.ndarray, reward: float, next_obs: dict, done: bool) -> None:
+    def add(self, obs: dict, action: np.ndarray, reward: float, next_obs: dict, done: bool, task_stage: int = 0) -> None:
         """One transition; ``done`` ends the episode (terminated or truncated)."""
         if not self._open:
-            self._write(obs, action, reward)
+            self._write(obs, action, reward, task_stage)
             self._open = True
         else:  # o_i was written as the previous transition's next_obs: complete its slot
             previous = (self.cursor - 1) % self.capacity
             self.action[previous], self.reward[previous], self.has_action[previous] = action, reward, True
+            self.task_stage[previous] = task_stage
         self._write(next_obs)
         if done:
             self._open = False
@@ -64,7 +67,7 @@ class ReplayBuffer:
 
     def sample(self, batch_size: int, device: str = "cpu") -> dict:
         """A batch of sub-trajectories: obs {k: (H+1, B, ...)}, action (H, B, A), reward (H, B, 1),
-        and with priorities the importance weights (B, 1)."""
+        task_stage (H, B) (int64), and with priorities the importance weights (B, 1)."""
         starts = np.empty(0, np.int64)
         for _ in range(100):
             if self.prioritized:
@@ -82,7 +85,8 @@ class ReplayBuffer:
         slots = (starts[None, :] + np.arange(self.horizon + 1)[:, None]) % self.capacity  # (H+1, B)
         batch = {"obs": {k: torch.from_numpy(v[slots]).to(device) for k, v in self.obs.items()},
                  "action": torch.from_numpy(self.action[slots[:-1]]).to(device),
-                 "reward": torch.from_numpy(self.reward[slots[:-1]]).unsqueeze(-1).to(device)}
+                 "reward": torch.from_numpy(self.reward[slots[:-1]]).unsqueeze(-1).to(device),
+                 "task_stage": torch.from_numpy(self.task_stage[slots[:-1]].astype(np.int64)).to(device)}
         if self.prioritized:
             p = self.priority[: self.size] ** self.alpha
             weights = (self.size * p[starts] / p.sum()) ** -self.beta
@@ -96,7 +100,8 @@ class ReplayBuffer:
     def state_dict(self) -> dict:
         n = self.size  # only the filled slots: a fresh 1M-slot buffer would be ~200 MB of zeros
         arrays = {"obs": {k: v[:n] for k, v in self.obs.items()}, "action": self.action[:n],
-                  "reward": self.reward[:n], "has_action": self.has_action[:n], "episode": self.episode[:n],
+                  "reward": self.reward[:n], "task_stage": self.task_stage[:n], "has_action": self.has_action[:n],
+                  "episode": self.episode[:n],
                   "priority": None if self.priority is None else self.priority[:n]}
         return arrays | {"size": n, "cursor": self.cursor, "episode_count": self.episode_count,
                          "open": self._open, "rng": self.rng.bit_generator.state}
@@ -105,13 +110,23 @@ class ReplayBuffer:
         n = state["size"]
         for key, store in self.obs.items():
             store[:n] = state["obs"][key]
-        self.action[:n], self.reward[:n] = state["action"], state["reward"]
+        self.action[:n], self.reward[:n], self.task_stage[:n] = state["action"], state["reward"], state["task_stage"]
         self.has_action[:n], self.episode[:n] = state["has_action"], state["episode"]
         if self.priority is not None:
             self.priority[:n] = state["priority"]
         self.size, self.cursor, self.episode_count = n, state["cursor"], state["episode_count"]
         self._open = state["open"]
         self.rng.bit_generator.state = state["rng"]
+
+
+def concat_batches(parts: list[dict]) -> dict:
+    """One batch from several buffers' samples, along the batch dimension."""
+    batch = {"obs": {k: torch.cat([p["obs"][k] for p in parts], 1) for k in parts[0]["obs"]}}
+    for key in ("action", "reward", "task_stage"):
+        batch[key] = torch.cat([p[key] for p in parts], 1)
+    if "weight" in parts[0]:
+        batch["weight"] = torch.cat([p["weight"] for p in parts], 0)
+    return batch
 
 
 def mixture_counts(rng: np.random.Generator, batch_size: int, stage: int, mix, available) -> np.ndarray:
@@ -147,19 +162,13 @@ class StagedReplay:
     def size(self) -> int:
         return sum(b.size for b in self.buffers)
 
-    def add(self, obs: dict, action: np.ndarray, reward: float, next_obs: dict, done: bool) -> None:
-        self.buffers[self.stage].add(obs, action, reward, next_obs, done)
+    def add(self, obs: dict, action: np.ndarray, reward: float, next_obs: dict, done: bool, task_stage: int = 0) -> None:
+        self.buffers[self.stage].add(obs, action, reward, next_obs, done, task_stage)
 
     def sample(self, batch_size: int, device: str = "cpu") -> dict:
         available = [b.size >= self.horizon + 2 for b in self.buffers]  # one whole sub-trajectory at least
         self.last_counts = mixture_counts(self.rng, batch_size, self.stage, self.mix, available)
-        parts = [(i, self.buffers[i].sample(int(n), device)) for i, n in enumerate(self.last_counts) if n]
-        batch = {"obs": {k: torch.cat([p["obs"][k] for _, p in parts], 1) for k in parts[0][1]["obs"]},
-                 "action": torch.cat([p["action"] for _, p in parts], 1),
-                 "reward": torch.cat([p["reward"] for _, p in parts], 1)}
-        if "weight" in parts[0][1]:
-            batch["weight"] = torch.cat([p["weight"] for _, p in parts], 0)
-        return batch
+        return concat_batches([self.buffers[i].sample(int(n), device) for i, n in enumerate(self.last_counts) if n])
 
     def update_priorities(self, priorities: np.ndarray) -> None:
         offsets = np.cumsum([0, *self.last_counts])

@@ -9,6 +9,7 @@ method_overrides:          # per-method values that must shrink with the budget 
   cgthwm: {haptic_dim: 32}
   tdmpc2: {model_size: 1, seed_steps: 100, iterations: 2, num_samples: 64, num_elites: 8, num_pi_trajs: 4,
            batch_size: 32}
+  modem: {bc_iterations: 20}   # and TD-MPC2's values above (DEMO³ too, through MoDem)
   tdmpc: {seed_steps: 100, iterations: 2, num_samples: 64, num_elites: 8, batch_size: 32}
 curriculum_overrides:      # a stage evaluation per episode and no dwell: a few episodes exercise every rule
   {episodes_per_evaluation: 1, window: 1, m_of_k: 1, dwell_steps: 0, smoothing_steps: 100,

@@ -5,6 +5,7 @@ obs_mode: state            # the paper's s_prop: ManiSkill's state vector (43 va
 control_mode: pd_ee_delta_pose   # PD end-effector pose increments (7-dim action)
 reward_mode: dense         # ManiSkill's staged dense reward, shared by every method
 max_episode_steps: 100
+num_stages: 3              # info["stage"]: 0, 1 grasped, 2 aligned with the hole, 3 inserted (DEMO³'s stages)
 sim_freq: 100              # physics steps per second; haptics are sampled at this rate
 control_freq: 20           # actions per second (sim_freq/control_freq samples per action)
 sim_backend: physx_cpu     # physx_cuda for GPU-batched simulation

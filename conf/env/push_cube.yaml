@@ -7,6 +7,7 @@ defaults:
 name: push_cube
 id: PushCube-v1
 max_episode_steps: 50      # ManiSkill's default for PushCube-v1
+num_stages: null           # no stage indicators in info: DEMO³ cannot run here
 finger_coupling: tendon    # ManiSkill's Panda as shipped (the drives variant exists on the peg tasks only)
 haptics:
   enabled: false           # a push, not a contact-rich insertion: state only

@@ -9,10 +9,19 @@ from platform.report.data import Design, Runs
 from platform.report.stats import row_runs
 from platform.report.style import METHODS
 
-# Table I's columns from the logged config; demos.count is absent for methods without demonstrations.
-SETUP = {"Env": "env.id", "Reward": "env.reward_mode", "Demos": "demos.count", "Interactions": "budget.total_steps",
-         "Episode length": "env.max_episode_steps", "Eval episodes": "budget.eval_episodes"}
-ABSENT = {"demos.count": "0"}  # a key other configs lack (the point mass has no reward_mode) shows as —
+# Table I's columns from the logged config; method.demo_count is absent for methods without demonstrations.
+SETUP = {"Env": "env.id", "Reward": "env.reward_mode", "Demos": "method.demo_count",
+         "Interactions": "budget.total_steps", "Episode length": "env.max_episode_steps",
+         "Eval episodes": "budget.eval_episodes"}
+ABSENT = {"method.demo_count": "0"}  # a key other configs lack (the point mass has no reward_mode) shows as —
+# DEMO³ trains on its stage reward (agents/demo3.py), not on the env's: its Reward cell says so.
+OWN_REWARD = "method.reward_learning"
+
+
+def _setup_value(params: dict, key: str) -> str:
+    if key == "env.reward_mode" and OWN_REWARD in params:
+        return f"sparse stages ({params[OWN_REWARD]})"
+    return params.get(key, ABSENT.get(key, "—"))
 
 
 def _steps(text: str) -> str:
@@ -30,7 +39,7 @@ def table_one(design: Design, runs: Runs) -> pd.DataFrame:
         used = row_runs(runs, row)
         entry = {"Method": row.label, "Class": METHODS[row.method].family}
         for column, key in SETUP.items():
-            values = sorted({p.get(key, ABSENT.get(key, "—")) for p in used.params})
+            values = sorted({_setup_value(p, key) for p in used.params})
             if key == "budget.total_steps":
                 values = [_steps(v) if v.isdigit() else v for v in values]
             entry[column] = " / ".join(values) if values else "—"

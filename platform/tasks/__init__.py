@@ -9,10 +9,11 @@ def make_env(env_cfg):
     if env_cfg.id in ("PointMass-v0", "PointMassHaptic-v0"):
         from platform.tasks.point_mass import PointMass
 
+        reward_mode = env_cfg.get("reward_mode") or "dense"
         if env_cfg.id == "PointMass-v0":
-            return PointMass(env_cfg.max_episode_steps)
+            return PointMass(env_cfg.max_episode_steps, reward_mode=reward_mode)
         window = env_cfg.haptics.window if env_cfg.haptics.enabled else None
-        return PointMass(env_cfg.max_episode_steps, hidden_goal=True, haptics_window=window)
+        return PointMass(env_cfg.max_episode_steps, hidden_goal=True, haptics_window=window, reward_mode=reward_mode)
     from platform.tasks.maniskill import make_env as make_maniskill_env
 
     return make_maniskill_env(env_cfg)

@@ -40,6 +40,23 @@ def _render_backend(requested: str) -> str:
     return "gpu" if torch.cuda.is_available() else "cpu"
 
 
+def maniskill_kwargs(env_cfg) -> tuple[str, dict]:
+    """The registered env id and the gym.make keyword arguments (plain values) of ``env_cfg``;
+    demo files store them, so that ManiSkill's replay tool rebuilds the same env."""
+    from omegaconf import OmegaConf
+
+    task_kwargs = OmegaConf.to_container(env_cfg.get("task_kwargs") or OmegaConf.create({}), resolve=True)
+    if env_cfg.get("finger_coupling") == "drives":  # the schema allows it on the peg tasks only
+        task_kwargs["finger_coupling"] = "drives"
+    # The original task plus a `perturbation` reset option for the curriculum; the same without it.
+    env_id = "PegInsertionSidePerturbed-v1" if env_cfg.id == "PegInsertionSide-v1" else env_cfg.id
+    return env_id, dict(obs_mode=env_cfg.obs_mode, control_mode=env_cfg.control_mode, reward_mode=env_cfg.reward_mode,
+                        max_episode_steps=env_cfg.max_episode_steps, sim_backend=env_cfg.sim_backend,
+                        render_backend=_render_backend(env_cfg.render_backend),
+                        sim_config={"sim_freq": env_cfg.sim_freq, "control_freq": env_cfg.control_freq},
+                        **task_kwargs)
+
+
 def _make_maniskill(env_cfg, num_envs: int):
     import mani_skill.envs  # noqa: F401  (registers the ManiSkill tasks)
 
@@ -47,23 +64,8 @@ def _make_maniskill(env_cfg, num_envs: int):
     import platform.tasks.complex_peg_hole.insertion  # noqa: F401  (registers ComplexPegInsertion-v1)
 
     _freeze_imported_objects()
-    task_kwargs = dict(env_cfg.get("task_kwargs") or {})
-    if env_cfg.get("finger_coupling") == "drives":  # the schema allows it on the peg tasks only
-        task_kwargs["finger_coupling"] = "drives"
-    # The original task plus a `perturbation` reset option for the curriculum; the same without it.
-    env_id = "PegInsertionSidePerturbed-v1" if env_cfg.id == "PegInsertionSide-v1" else env_cfg.id
-    return gym.make(
-        env_id,
-        obs_mode=env_cfg.obs_mode,
-        control_mode=env_cfg.control_mode,
-        reward_mode=env_cfg.reward_mode,
-        max_episode_steps=env_cfg.max_episode_steps,
-        sim_backend=env_cfg.sim_backend,
-        render_backend=_render_backend(env_cfg.render_backend),
-        sim_config={"sim_freq": env_cfg.sim_freq, "control_freq": env_cfg.control_freq},
-        num_envs=num_envs,
-        **task_kwargs,
-    )
+    env_id, kwargs = maniskill_kwargs(env_cfg)
+    return gym.make(env_id, num_envs=num_envs, **kwargs)
 
 
 class _ObservationInterface:

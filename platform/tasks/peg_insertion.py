@@ -11,6 +11,10 @@ without it 5.0-5.2 N on both (python -m platform.bench.haptics --accuracy).
 ``reset(options={"perturbation": [lo, hi]})`` draws every coordinate of the peg's and the box's
 planar offset and heading from the original's nominal pose as ±U(lo, hi) times the original's
 half-range, so [0, 1] is the original's distribution and [2/3, 1] its outer third.
+
+``evaluate()`` adds stage indicators (``stage_indicators``): ``grasped``, ``aligned`` (grasped, the
+head on the hole axis and the peg along it, at most ALIGN_STANDOFF before the face) and ``stage``
+(0 none, 1 grasped, 2 aligned, 3 success).
 """
 from __future__ import annotations
 
@@ -29,6 +33,29 @@ BOX_RANGE = {"centre": (0.0, 0.3, np.pi / 2), "half_range": (0.05, 0.1, np.pi / 
 
 
 FINGER_COUPLINGS = ("tendon", "drives")
+
+# Stage indicators in info: 0 none, 1 grasped, 2 aligned, 3 success (inserted).
+NUM_STAGES = 3
+ALIGN_LATERAL_TOLERANCE = 0.01  # m of the peg head off the hole axis
+ALIGN_ANGLE_TOLERANCE = 0.1  # rad between the peg's axis and the hole's (and of roll, where it matters)
+ALIGN_STANDOFF = 0.05  # m: the head at most this far before the hole's face
+
+
+def stage_indicators(grasped, head_in_hole, axis_cos, half_depth, success, roll_ok=True):
+    """(grasped, aligned, stage) for a batch, in torch or numpy alike.
+
+    ``head_in_hole``: (N, 3) the peg head in the hole frame (x along the hole axis, 0 at the block's
+    mid-plane); ``axis_cos``: (N,) the cosine between the peg's and the hole's axes; ``half_depth``:
+    the block's half depth (its face is at x = -half_depth); ``roll_ok``: the section's roll condition.
+    """
+    lateral = (head_in_hole[:, 1] ** 2 + head_in_hole[:, 2] ** 2) ** 0.5
+    aligned = (grasped & (lateral < ALIGN_LATERAL_TOLERANCE) & (axis_cos > float(np.cos(ALIGN_ANGLE_TOLERANCE)))
+               & (head_in_hole[:, 0] >= -half_depth - ALIGN_STANDOFF) & roll_ok)
+    if isinstance(aligned, torch.Tensor):
+        level, done = grasped.long() + aligned.long(), success.long()
+    else:
+        level, done = grasped.astype(np.int64) + aligned.astype(np.int64), success.astype(np.int64)
+    return grasped, aligned, done * NUM_STAGES + (1 - done) * level  # aligned implies grasped: level <= 2
 
 
 @contextlib.contextmanager
@@ -80,3 +107,28 @@ class PerturbedPegInsertionSideEnv(PegInsertionSideEnv):
             n = len(env_idx)
             self.peg.set_pose(_planar_pose(PEG_RANGE, interval_offsets(n, low, high), self.peg.pose.p[env_idx, 2]))
             self.box.set_pose(_planar_pose(BOX_RANGE, interval_offsets(n, low, high), self.box.pose.p[env_idx, 2]))
+
+    def hole_half_depths(self) -> torch.Tensor:
+        """(N,) the block's half depth along the hole axis: the original's is the peg's half length."""
+        return self.peg_half_sizes[:, 0]
+
+    def hole_clearances(self) -> np.ndarray:
+        """(N,) m between the peg's and the hole's walls: the original's 3 mm."""
+        return np.full(self.num_envs, self._clearance)
+
+    def symmetry_periods(self) -> np.ndarray:
+        """(N,) rotations about the hole axis that map the section onto itself; 0: any (round)."""
+        return np.zeros(self.num_envs)
+
+    def roll_aligned(self) -> torch.Tensor | bool:
+        """The rotation about the hole axis is right (a round peg's always is)."""
+        return True
+
+    def evaluate(self):
+        info = super().evaluate()
+        peg_in_hole = (self.box_hole_pose.inv() * self.peg.pose).to_transformation_matrix()
+        head_in_hole = (self.box_hole_pose.inv() * self.peg_head_pose).p
+        grasped = self.agent.is_grasping(self.peg, max_angle=20)
+        info["grasped"], info["aligned"], info["stage"] = stage_indicators(
+            grasped, head_in_hole, peg_in_hole[:, 0, 0], self.hole_half_depths(), info["success"], self.roll_aligned())
+        return info

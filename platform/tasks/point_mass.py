@@ -12,16 +12,19 @@ import gymnasium as gym
 import numpy as np
 
 DT, DAMPING, GOAL_RADIUS = 0.1, 0.5, 0.05
+NEAR_RADIUS = 0.3  # stage 1 of info["stage"] (2 is success)
 SPRING = 5.0  # N per unit of distance: the felt pull towards the hidden goal
 
 
 class PointMass(gym.Env):
     """State: position, velocity, goal (6) or, hidden, position and velocity (4). Action: a force in
-    [-1, 1]^2. Reward: 1 - tanh(4 d)."""
+    [-1, 1]^2. Reward: 1 - tanh(4 d), or with ``reward_mode="sparse"`` 1 at the goal, else 0. Stages (info["stage"]): 1 within NEAR_RADIUS, 2 at the goal."""
     tiers: dict[str, float] = {}  # no object tiers (see TaskObservation.tiers)
 
-    def __init__(self, max_episode_steps: int = 50, hidden_goal: bool = False, haptics_window: int | None = None):
+    def __init__(self, max_episode_steps: int = 50, hidden_goal: bool = False, haptics_window: int | None = None,
+                 reward_mode: str = "dense"):
         self.max_episode_steps, self.hidden_goal, self.window = max_episode_steps, hidden_goal, haptics_window
+        self.sparse = reward_mode == "sparse"  # 1 at the goal, else 0: what demonstrations are for
         spaces = {"state": gym.spaces.Box(-np.inf, np.inf, (4 if hidden_goal else 6,), np.float32)}
         if haptics_window:
             spaces["haptics"] = gym.spaces.Box(-np.inf, np.inf, (haptics_window, 6), np.float32)
@@ -55,6 +58,21 @@ class PointMass(gym.Env):
             self.haptics[-1] = 0
             self.haptics[-1, :2] = SPRING * (self.goal - self.position)
         distance = float(np.linalg.norm(self.position - self.goal))
-        reward = 1.0 - np.tanh(4.0 * distance)
-        info = {"success": distance < GOAL_RADIUS}
+        reward = float(distance < GOAL_RADIUS) if self.sparse else 1.0 - np.tanh(4.0 * distance)
+        info = {"success": distance < GOAL_RADIUS, "stage": 2 if distance < GOAL_RADIUS else int(distance < NEAR_RADIUS)}
         return self._obs(), reward, False, self.t >= self.max_episode_steps, info
+
+
+class PointMassExpert:
+    """The toy's scripted demonstrator: a PD controller on the (privileged) goal, settling inside
+    GOAL_RADIUS well within an episode."""
+
+    def __init__(self, env: PointMass, kp: float = 3.0, kd: float = 2.0):
+        self.env, self.kp, self.kd = env, kp, kd
+
+    def reset(self) -> None:
+        pass
+
+    def act(self) -> np.ndarray:
+        env = self.env
+        return np.clip(self.kp * (env.goal - env.position) - self.kd * env.velocity, -1, 1).astype(np.float32)

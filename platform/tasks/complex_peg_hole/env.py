@@ -21,7 +21,7 @@ from mani_skill.utils.structs import Actor, Pose
 from shapely import affinity
 
 from platform.tasks.complex_peg_hole.dataset import TIERS, annotation_vector, build_table, geometry_of, mesh_files
-from platform.tasks.peg_insertion import PerturbedPegInsertionSideEnv
+from platform.tasks.peg_insertion import ALIGN_ANGLE_TOLERANCE, PerturbedPegInsertionSideEnv
 
 # Rotations about the hole axis that map a section onto itself (0: any, no alignment needed).
 SYMMETRY = {"circle": 0.0, "triangle": 2 * np.pi / 3, "square": np.pi / 2, "rectangle": np.pi,
@@ -193,6 +193,18 @@ class ComplexPegHoleEnv(PerturbedPegInsertionSideEnv):
         info["object_id"] = torch.tensor([int(r["object_id"]) for r in self.rows], device=self.device)
         info["annotations"] = self.annotations
         return info
+
+    def hole_half_depths(self) -> torch.Tensor:
+        return torch.tensor([s.block_half_depth for s in self.shapes], dtype=torch.float32, device=self.device)
+
+    def hole_clearances(self) -> np.ndarray:
+        return np.array([float(r["clearance_mm"]) / 1000 for r in self.rows])
+
+    def symmetry_periods(self) -> np.ndarray:
+        return self.symmetry.cpu().numpy()
+
+    def roll_aligned(self) -> torch.Tensor:
+        return self.roll_error() < ALIGN_ANGLE_TOLERANCE  # 0 where the section has no symmetry period
 
     def roll_error(self) -> torch.Tensor:
         """The peg's rotation about the hole axis away from the nearest aligned one (rad)."""

@@ -30,12 +30,14 @@ from mani_skill.utils.structs import Pose
 
 from platform.tasks.complex_peg_hole.env import (INSERTED_DEPTH, PEG_TABLE_MARGIN, ComplexPegHoleEnv, rotation_3x3,
                                                  rotation_4x4, translation_4x4)
+from platform.tasks.peg_insertion import ALIGN_ANGLE_TOLERANCE, stage_indicators
 
 MANISKILL_SCALE = 0.1  # pd_ee_delta_pose: an action of 1 is 0.1 m / 0.1 rad
 FINGER_ROOM = 0.003  # m between each finger and the peg before the grip closes
 GRIP_STEPS = 10  # physics steps at reset in which the fingers close on the peg, held in place
 CLOSED = -0.01  # the gripper's closed target (ManiSkill's Panda)
 GRIP_POINT = 0.5  # the grip's distance behind the peg's centre, in half lengths: less pivoting under gravity
+GRASP_RADIUS = 0.02  # m between the TCP and the grip point within which the peg counts as held
 IK_ATTEMPTS = 5
 MIN_TCP_HEIGHT = 0.05  # m above the table for the TCP at the start: the finger tips reach ~2 cm below it
 REST_QPOS = np.array([0.0, np.pi / 8, 0, -np.pi * 5 / 8, 0, np.pi * 3 / 4, -np.pi / 4])  # IK's start
@@ -168,6 +170,7 @@ class ComplexPegInsertionEnv(ComplexPegHoleEnv):
         self.inner_local = np.r_[self.peg_head_inner_offsets.p[0].cpu().numpy(), 1.0]
         self.start_depth = float((self.hole_inv @ peg_start @ self.head_local)[0])
         self.period = float(self.symmetry[0])
+        self.grip_local = np.array([-GRIP_POINT * self.shapes[0].peg_half_length, 0.0, 0.0, 1.0])
 
     # -- the numpy step ----------------------------------------------------------------------------
     def _arm_targets(self, action: np.ndarray) -> np.ndarray:
@@ -223,35 +226,44 @@ class ComplexPegInsertionEnv(ComplexPegHoleEnv):
         return state, peg.to_transformation_matrix()
 
     def _outcome(self, peg: np.ndarray):
-        """(success, dense reward) from the peg's pose, in the hole frame."""
+        """(success, dense reward, stage indicators) from the peg's pose, in the hole frame."""
         in_hole = self.hole_inv @ peg
         head = in_hole @ self.head_local
         inner = in_hole @ self.inner_local
         success = bool(head[0] >= -INSERTED_DEPTH and self.hole_paths[0].contains_point(inner[1:3]))
+        roll = 0.0
+        if self.period > 0:
+            roll = np.arctan2(in_hole[2, 1], in_hole[1, 1])
+            roll = abs(np.remainder(roll + self.period / 2, self.period) - self.period / 2)
+        # Held: the grip point (where the fingers closed at the start) still near the TCP.
+        grasped = np.array([np.linalg.norm((peg @ self.grip_local)[:3] - self.px_tcp.entity_pose.p) < GRASP_RADIUS])
+        grasped, aligned, stage = stage_indicators(grasped, head[None, :3], np.array([in_hole[0, 0]]),
+                                                   self.shapes[0].block_half_depth, np.array([success]),
+                                                   np.array([roll < ALIGN_ANGLE_TOLERANCE]))
+        stages = {"grasped": grasped, "aligned": aligned, "stage": stage}
         if success:
-            return True, 1.0
+            return True, 1.0, stages
         lateral = float(np.linalg.norm(head[1:3]))
         tilt = float(np.arccos(np.clip(in_hole[0, 0], -1.0, 1.0)))  # peg axis vs hole axis
         alignment = 1 - np.tanh(tilt / 0.1)
         if self.period > 0:
-            roll = np.arctan2(in_hole[2, 1], in_hole[1, 1])
-            roll = abs(np.remainder(roll + self.period / 2, self.period) - self.period / 2)
             alignment = 0.5 * alignment + 0.5 * (1 - np.tanh(roll / 0.1))
         depth = np.clip((head[0] - self.start_depth) / (-INSERTED_DEPTH - self.start_depth), 0.0, 1.0)
-        return False, float((1 - np.tanh(lateral / 0.005) + alignment + depth) / 3)
+        return False, float((1 - np.tanh(lateral / 0.005) + alignment + depth) / 3), stages
 
     def step(self, action):
         self._step_action(self._scaled(action))
         self._elapsed_steps += 1
         state, peg = self._numpy_state()
-        success, reward = self._outcome(peg)
+        success, reward, stages = self._outcome(peg)
         if self.reward_mode == "sparse":
             reward = float(success)
         info = {"success": np.array([success]), "elapsed_steps": self._elapsed_steps.clone(),
-                "object_id": self.object_ids, "annotations": self.annotations}
+                "object_id": self.object_ids, "annotations": self.annotations, **stages}
         return (state[None], np.array([reward], dtype=np.float32), np.array([success]), np.array([False]), info)
 
     def reset(self, seed=None, options=None):
         obs, info = super().reset(seed=seed, options=options)
         self.object_ids = torch.tensor([int(r["object_id"]) for r in self.rows])
+        info.update(self._outcome(self.px_peg.entity_pose.to_transformation_matrix())[2])  # as step defines them
         return obs, info

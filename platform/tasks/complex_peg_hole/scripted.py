@@ -96,57 +96,66 @@ def align_and_push(env, steps: int, max_steps: int, to_env_action=None, line_up:
     """From a held peg: line it up with the hole 3 cm before the face (``line_up``), then push it in
     (see the module docstring). ``to_env_action`` maps a pd_ee_delta_pose action to the env's own (the
     insertion tier scales its actions); ``steps`` already taken count against ``max_steps``."""
-    base = env.unwrapped
-    peg, tcp_link = base.peg._objs[0], base.agent.tcp._objs[0]
-    half_length = float(base.peg_half_sizes[0, 0])
-
-    def step(action):
-        return env.step(action if to_env_action is None else to_env_action(action))
-
-    goal = _matrix(base.goal_pose.sp)
-    depth = base.shapes[0].block_half_depth
-    # A section with rotational symmetry enters at any of its equivalent rolls: aim at the nearest.
-    period = float(base.symmetry[0])
-    if period > 0:
-        tcp_now = _matrix(tcp_link.entity_pose)
-        grip = np.linalg.inv(_matrix(peg.pose)) @ tcp_now
-        candidates = [goal @ rotation_4x4("x", k * period) for k in range(-int(np.ceil(np.pi / period)),
-                                                                      int(np.ceil(np.pi / period)) + 1)]
-        goal = min(candidates, key=lambda g: np.linalg.norm(_rotvec((g @ grip)[:3, :3] @ tcp_now[:3, :3].T)))
-    # Phase 1: bring the peg onto the hole axis 3 cm before the face, turned to the hole.
-    tau = float(base.rows[0]["clearance_mm"]) / 1000
-    standoff = goal @ translation_4x4([-(depth + 0.03), 0, 0])
-    while line_up and steps < max_steps:
-        tcp_now = _matrix(tcp_link.entity_pose)
-        grip = np.linalg.inv(_matrix(peg.pose)) @ tcp_now  # re-measured: corrects slip in the fingers
-        action, distance, turn = _action_towards(tcp_now, standoff @ grip, max_step=0.03)
-        step(action)
-        steps += 1
-        if distance < 0.002 and turn < 0.003:
-            break
-    # Phase 2: servo the head onto the axis (P plus integral, which removes the arm's sag under
-    # load) and advance along the axis only while the head is within half the clearance of it.
-    integral = np.zeros(2)
-    head_offset = translation_4x4([half_length, 0, 0])
-    goal_head_x = half_length  # the goal puts the head at the hole centre, the face at -depth from it
+    servo = HoleServo(env.unwrapped, line_up, entered_push_step)
     while steps < max_steps:
-        tcp_now = _matrix(tcp_link.entity_pose)
-        peg_now = _matrix(peg.pose)
-        grip = np.linalg.inv(peg_now) @ tcp_now
-        head = (np.linalg.inv(goal) @ peg_now @ head_offset)[:3, 3]
-        lateral = head[1:]
-        integral = np.clip(integral + lateral, -INTEGRAL_LIMIT, INTEGRAL_LIMIT)
-        entered = head[0] > goal_head_x - depth + 0.005  # past the face: the hole guides the head
-        aligned = entered or np.linalg.norm(lateral) < 0.5 * tau
-        advance = min(entered_push_step if entered else PUSH_STEP, goal_head_x + 0.01 - head[0]) if aligned else 0.0
-        correction = np.array([advance, *(-KI * integral)])  # the P part is in _action_towards
-        peg_target = goal @ translation_4x4([head[0] - goal_head_x, 0, 0]) @ translation_4x4(correction)
-        action, _, _ = _action_towards(tcp_now, peg_target @ grip, max_step=0.01)
-        _, _, _, _, info = step(action)
+        action = servo.act()
+        _, _, _, _, info = env.step(action if to_env_action is None else to_env_action(action))
         steps += 1
-        if bool(info["success"][0]):
+        if servo.pushing_before_step and bool(info["success"][0]):
             return True
     return False
+
+
+class HoleServo:
+    """``align_and_push``'s controller, one pd_ee_delta_pose action per call, for a held peg."""
+
+    def __init__(self, base, line_up: bool = True, entered_push_step: float = PUSH_STEP, standoff: float = 0.03,
+                 push_step: float = PUSH_STEP):
+        self.base, self.entered_push_step, self.push_step = base, entered_push_step, push_step
+        self.peg, self.tcp_link = base.peg._objs[0], base.agent.tcp._objs[0]
+        self.half_length = float(base.peg_half_sizes[0, 0])
+        goal = _matrix(base.goal_pose.sp)
+        self.depth = float(base.hole_half_depths()[0])
+        # A section with rotational symmetry enters at any of its equivalent rolls: aim at the nearest.
+        period = float(base.symmetry_periods()[0])
+        if period > 0:
+            tcp_now = _matrix(self.tcp_link.entity_pose)
+            grip = np.linalg.inv(_matrix(self.peg.pose)) @ tcp_now
+            turns = range(-int(np.ceil(np.pi / period)), int(np.ceil(np.pi / period)) + 1)
+            candidates = [goal @ rotation_4x4("x", k * period) for k in turns]
+            goal = min(candidates, key=lambda g: np.linalg.norm(_rotvec((g @ grip)[:3, :3] @ tcp_now[:3, :3].T)))
+        self.goal = goal
+        self.tau = float(base.hole_clearances()[0])
+        self.standoff = goal @ translation_4x4([-(self.depth + standoff), 0, 0])
+        self.lining_up = line_up
+        self.pushing_before_step = not line_up
+        self.integral = np.zeros(2)
+
+    def act(self) -> np.ndarray:
+        tcp_now = _matrix(self.tcp_link.entity_pose)
+        peg_now = _matrix(self.peg.pose)
+        grip = np.linalg.inv(peg_now) @ tcp_now  # re-measured: corrects slip in the fingers
+        self.pushing_before_step = not self.lining_up
+        if self.lining_up:
+            # Phase 1: bring the peg onto the hole axis before the face, turned to the hole.
+            action, distance, turn = _action_towards(tcp_now, self.standoff @ grip, max_step=0.03)
+            if distance < 0.002 and turn < 0.003:
+                self.lining_up = False
+            return action
+        # Phase 2: servo the head onto the axis (P plus integral, which removes the arm's sag under
+        # load) and advance along the axis only while the head is within half the clearance of it.
+        goal_head_x = self.half_length  # the goal puts the head at the hole centre, the face at -depth from it
+        head = (np.linalg.inv(self.goal) @ peg_now @ translation_4x4([self.half_length, 0, 0]))[:3, 3]
+        lateral = head[1:]
+        self.integral = np.clip(self.integral + lateral, -INTEGRAL_LIMIT, INTEGRAL_LIMIT)
+        entered = head[0] > goal_head_x - self.depth + 0.005  # past the face: the hole guides the head
+        aligned = entered or np.linalg.norm(lateral) < 0.5 * self.tau
+        advance = (min(self.entered_push_step if entered else self.push_step, goal_head_x + 0.01 - head[0])
+                   if aligned else 0.0)
+        correction = np.array([advance, *(-KI * self.integral)])  # the P part is in _action_towards
+        peg_target = self.goal @ translation_4x4([head[0] - goal_head_x, 0, 0]) @ translation_4x4(correction)
+        action, _, _ = _action_towards(tcp_now, peg_target @ grip, max_step=0.01)
+        return action
 
 
 def main() -> None:

@@ -1,0 +1,171 @@
+"""Demonstrations on the toy task: the recorder's file, the preflight's refusals, and the parts of
+MoDem and DEMO³ (behaviour cloning, the demo share of batches, the stage reward, checkpoints)."""
+import json
+import shutil
+
+import h5py
+import numpy as np
+import pytest
+import torch
+from omegaconf import OmegaConf
+
+from platform.cli import UsageError, apply_budget, compose, preflight
+from tests.helpers import run_platform, sqlite_uri
+
+
+def record(tmp_path, env: str = "point_mass", count: int = 10, *overrides: str):
+    from platform.demos import record as record_demos
+
+    path = tmp_path / f"{env}.h5"
+    cfg = compose([f"env={env}", *overrides])
+    record_demos(cfg, count, path, seed=0)
+    return path
+
+
+@pytest.fixture(scope="module")
+def demos(tmp_path_factory):
+    return record(tmp_path_factory.mktemp("demos"))
+
+
+def agent(name: str, demo_path, *overrides: str):
+    from agents import make_agent
+    from platform.tasks import make_env
+
+    cfg = compose([f"method={name}", "env=point_mass", "budget=smoke", f"demos.path={demo_path}", *overrides])
+    apply_budget(cfg, list(overrides))
+    env = make_env(cfg.env)
+    params = OmegaConf.to_container(cfg.method, resolve=True)
+    return make_agent(name, env.observation_space, env.action_space, params, seed=0), env
+
+
+def test_the_recorder_keeps_successful_episodes_in_maniskill_layout_and_repeats_itself(demos, tmp_path):
+    meta = json.loads(demos.with_suffix(".json").read_text())
+    assert meta["env_info"]["env_id"] == "PointMass-v0" and meta["observation_shapes"] == {"state": [6]}
+    assert [e["episode_id"] for e in meta["episodes"]] == list(range(10))
+    with h5py.File(demos) as f:
+        for e in meta["episodes"]:
+            group = f[f"traj_{e['episode_id']}"]
+            assert len(group["obs/state"]) == len(group["actions"]) + 1 == e["elapsed_steps"] + 1
+            assert group["success"][-1] and group["stages"][-1] == 2
+            assert set(np.unique(group["stages"][:])) <= {0, 1, 2}
+        again = record(tmp_path)
+        with h5py.File(again) as g:
+            np.testing.assert_array_equal(f["traj_3/actions"][:], g["traj_3/actions"][:])
+
+
+def preflight_error(*overrides: str) -> str:
+    with pytest.raises(UsageError) as error:
+        preflight(["method=modem", *overrides])
+    message = str(error.value)
+    assert "\n" not in message
+    return message
+
+
+def test_a_missing_empty_or_mismatched_demo_file_stops_in_the_preflight(demos, tmp_path):
+    assert "does not exist" in preflight_error("env=point_mass", f"demos.path={tmp_path / 'none.h5'}")
+    assert "python -m platform.demos record" in preflight_error("env=point_mass", f"demos.path={tmp_path / 'none.h5'}")
+    empty = tmp_path / "empty.h5"
+    shutil.copy(demos, empty)
+    meta = json.loads(demos.with_suffix(".json").read_text())
+    empty.with_suffix(".json").write_text(json.dumps(meta | {"episodes": []}))
+    assert "holds no episode" in preflight_error("env=point_mass", f"demos.path={empty}")
+    assert "fewer than demos.count=11" in preflight_error("env=point_mass", f"demos.path={demos}", "demos.count=11")
+    # another env: the hidden-goal point mass (its own id, and a haptics key the file lacks)
+    assert "recorded on PointMass-v0, this job runs PointMassHaptic-v0" in preflight_error(
+        "env=point_mass_haptic", f"demos.path={demos}")
+    other_mode = tmp_path / "mode.h5"
+    shutil.copy(demos, other_mode)
+    meta["platform_env"]["control_mode"] = "pd_joint_pos"
+    other_mode.with_suffix(".json").write_text(json.dumps(meta))
+    assert "env.control_mode=pd_joint_pos" in preflight_error("env=point_mass", f"demos.path={other_mode}")
+    haptic = record(tmp_path, "point_mass_haptic", 2)
+    assert "haptics of shape [6, 6]" in preflight_error("env=point_mass_haptic", "env.haptics.window=6",
+                                                        f"demos.path={haptic}", "demos.count=2")
+    preflight(["method=modem", "env=point_mass_haptic", f"demos.path={haptic}", "demos.count=2"])  # a match passes
+
+
+def test_a_job_with_a_missing_demo_file_exits_with_one_line_before_any_run(tmp_path):
+    db = tmp_path / "mlflow.db"
+    result = run_platform("method=demo3", "env=point_mass", f"demos.path={tmp_path / 'none.h5'}",
+                          f"tracking.uri={sqlite_uri(db)}")
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: demos:") and "platform.demos record" in lines[0], lines
+    assert not db.exists()  # nothing launched, nothing logged
+
+
+def test_the_demo3_reward_rises_with_the_stage_and_stays_in_its_range():
+    from agents.demo3 import stage_reward
+
+    n = 3
+    stage = torch.arange(n + 1).repeat_interleave(1000)
+    logits = torch.empty(n, len(stage)).uniform_(-50, 50)  # any discriminator output, saturated too
+    reward = stage_reward(stage, logits, n)
+    bands = [reward[stage == k] for k in range(n + 1)]
+    for k in range(n):
+        assert bands[k].max() < bands[k + 1].min()  # a higher stage always pays more
+        assert bands[k].min() >= (3 * k - 1) / (3 * n) - 1e-7 and bands[k].max() <= (3 * k + 1) / (3 * n) + 1e-7
+    assert torch.all(bands[n] == 1.0) and reward.min() >= -1 / (3 * n) - 1e-7
+    torch.testing.assert_close(stage_reward(stage, None, n), stage / n)  # stage_only: the count alone
+
+
+def test_modem_draws_its_demo_share_on_its_linear_schedule(demos):
+    modem, _ = agent("modem", demos, "method.demo_fraction=[0.75,0.25,1000]", "method.batch_size=64")
+    rng = np.random.default_rng(0)
+    online = {"state": np.full(6, 99.0, np.float32)}  # no demo state is 99: the origin of each sample shows
+    for t in range(200):
+        modem.observe(online, rng.uniform(-1, 1, 2).astype(np.float32), 0.0, online, False, t % 50 == 49, {})
+    for step, expected in ((0, 0.75), (500, 0.5), (1000, 0.25), (5000, 0.25)):
+        modem.steps = step
+        states = torch.cat([modem.sample_batch()["obs"]["state"][0, :, 0] for _ in range(200)])
+        share = float((states != 99).float().mean())
+        sigma = np.sqrt(expected * (1 - expected) / len(states))
+        assert abs(share - expected) < 4 * sigma, (step, share, expected)
+
+
+def test_behaviour_cloning_lowers_the_action_error_on_the_demos(demos):
+    modem, env = agent("modem", demos, "method.bc_iterations=300")
+
+    def action_error() -> float:
+        torch.manual_seed(0)
+        with torch.no_grad():
+            return float(np.mean([modem.bc_loss(modem.demos.sample(256)).item() for _ in range(5)]))
+
+    before = action_error()
+    modem.pretrain()
+    after = action_error()
+    assert after < 0.3 * before, (before, after)
+    assert modem.bc_losses[-1] < modem.bc_losses[0]
+    # and the clone acts in the seed phase, close to the expert on a demo state
+    obs, _ = env.reset(seed=0)
+    from platform.tasks.point_mass import PointMassExpert
+
+    expected = PointMassExpert(env).act()
+    assert np.abs(modem.act(obs, explore=True) - expected).max() < 0.5
+
+
+def test_demo3_keeps_the_clone_best_on_its_held_out_demo(demos):
+    demo3, _ = agent("demo3", demos, "method.bc_iterations=60", "method.bc_validation_every=20")
+    assert demo3.bc_validation.episode_count == 1 and demo3.bc_train.episode_count == 9
+    demo3.pretrain()
+    assert len(demo3.bc_losses) == 60 and demo3.bc_model is not None
+
+
+@pytest.mark.parametrize("name", ["modem", "demo3"])
+def test_demo_agents_resume_from_a_checkpoint_exactly(name, demos, tmp_path):
+    from agents.common.checkpoint import load_checkpoint, save_checkpoint
+
+    first, env = agent(name, demos, "method.seed_steps=60")
+    obs, _ = env.reset(seed=0)
+    for t in range(80):
+        action = first.act(obs, explore=True)
+        next_obs, reward, terminated, truncated, info = env.step(action)
+        first.observe(obs, action, float(reward), next_obs, terminated, truncated, info)
+        first.update()
+        obs = env.reset(seed=t)[0] if truncated else next_obs
+    save_checkpoint(first, tmp_path / "agent.pt")
+    expected_action, expected_update = first.act(obs, explore=True), first.update()
+    restored, _ = agent(name, demos, "method.seed_steps=60")
+    load_checkpoint(restored, tmp_path / "agent.pt")
+    np.testing.assert_array_equal(restored.act(obs, explore=True), expected_action)
+    assert restored.update() == expected_update

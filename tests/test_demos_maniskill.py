@@ -1,0 +1,62 @@
+"""Demonstrations on ManiSkill3: the expert's recorded file replays in ManiSkill's own replay tool
+to the same success, and MoDem and DEMO³ run from it through the platform into MLflow."""
+import json
+import re
+import subprocess
+import sys
+
+import h5py
+import numpy as np
+import pytest
+from mlflow.tracking import MlflowClient
+
+from tests.helpers import ROOT, run_platform, sqlite_uri
+
+pytestmark = pytest.mark.integration
+COUNT = 2
+
+
+@pytest.fixture(scope="module")
+def peg_demos(tmp_path_factory):
+    path = tmp_path_factory.mktemp("peg_demos") / "peg_insertion_side.h5"
+    result = subprocess.run([sys.executable, "-m", "platform.demos", "record", "env=peg_insertion_side",
+                             f"count={COUNT}", f"out={path}"], cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, result.stderr[-3000:]
+    return path
+
+
+def test_the_recorded_demos_replay_in_maniskill_to_the_same_success(peg_demos):
+    meta = json.loads(peg_demos.with_suffix(".json").read_text())
+    assert meta["env_info"]["env_id"] == "PegInsertionSidePerturbed-v1"
+    assert meta["observation_shapes"]["haptics"] == [6, 6] and meta["observation_shapes"]["state"] == [43]
+    with h5py.File(peg_demos) as f:
+        for episode in meta["episodes"]:
+            group = f[f"traj_{episode['episode_id']}"]
+            assert group["success"][-1] and group["stages"][-1] == 3
+            assert len(group["env_states/actors/peg"]) == len(group["actions"]) + 1
+            assert np.abs(group["obs/haptics"][:]).max() > 0  # the window was recorded, not zeros
+    # ManiSkill's tool, open loop from each episode's reset seed, with this project's envs registered
+    replay = ("import platform.tasks.peg_insertion, sys; from mani_skill.trajectory import replay_trajectory as r; "
+              "r.main(r.parse_args(sys.argv[1:]))")
+    result = subprocess.run([sys.executable, "-c", replay, "--traj-path", str(peg_demos)], cwd=ROOT,
+                            capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert re.search(rf"Replayed {COUNT} episodes, {COUNT}/{COUNT}=100.00%", result.stdout + result.stderr), \
+        (result.stdout + result.stderr)[-2000:]
+
+
+def test_modem_and_demo3_run_from_the_demos_and_log_to_mlflow(peg_demos, tmp_path):
+    uri = sqlite_uri(tmp_path / "mlflow.db")
+    result = run_platform("-m", "method=modem,demo3", "budget=smoke", f"demos.path={peg_demos}",
+                          f"demos.count={COUNT}", f"tracking.uri={uri}", f"hydra.sweep.dir={tmp_path / 'sweep'}",
+                          "hydra/launcher=parallel")
+    assert result.returncode == 0, result.stderr[-3000:]
+    client = MlflowClient(uri)
+    runs = client.search_runs([client.get_experiment_by_name("peg_insertion_side").experiment_id])
+    assert sorted(r.data.tags["method"] for r in runs) == ["demo3", "modem"]
+    for run in runs:
+        assert run.info.status == "FINISHED"
+        assert run.data.params["method.demo_count"] == str(COUNT)
+        assert [m.step for m in client.get_metric_history(run.info.run_id, "eval/success_once")] == [150, 300]
+    demo3 = next(r for r in runs if r.data.tags["method"] == "demo3")
+    assert "update/stage_reward" in demo3.data.metrics and "update/disc_loss" in demo3.data.metrics

@@ -1,0 +1,53 @@
+"""Stage indicators in info (grasped, aligned, stage) on real ManiSkill3 physics."""
+import gymnasium as gym
+import numpy as np
+
+from platform.cli import compose
+
+COMMON = dict(obs_mode="state", control_mode="pd_ee_delta_pose", sim_backend="physx_cpu", render_backend="cpu",
+              finger_coupling="drives")
+
+
+def test_held_peg_starts_at_stage_one_or_two_and_reaches_three_exactly_on_success():
+    import platform.tasks.complex_peg_hole.insertion  # noqa: F401  registers ComplexPegInsertion-v1
+    from platform.tasks.complex_peg_hole.scripted import insert_held
+
+    cfg = compose(["env=insertion"])
+    env = gym.make("ComplexPegInsertion-v1", **dict(COMMON, **dict(cfg.env.task_kwargs, dataset_size=300, tier="easy")))
+    base = env.unwrapped
+    infos = []
+    step = base.step
+
+    def recording(action):
+        out = step(action)
+        infos.append(out[4])
+        return out
+
+    base.step = recording
+    _, info = env.reset(seed=2)
+    assert info["grasped"].shape == (1,) and info["stage"].dtype == np.int64
+    assert info["stage"][0] in (1, 2) and info["grasped"][0]
+    assert insert_held(env, 2, cfg.env.max_episode_steps, {"perturbation": [0.0, 1.0]})  # seed 2 inserts (measured)
+    for info in infos:
+        assert (info["stage"][0] == 3) == bool(info["success"][0])
+        assert not info["aligned"][0] or info["grasped"][0]
+    assert infos[-1]["stage"][0] == 3
+
+
+def test_perturbed_peg_insertion_starts_at_stage_zero():
+    import platform.tasks.peg_insertion  # noqa: F401  registers PegInsertionSidePerturbed-v1
+
+    env = gym.make("PegInsertionSidePerturbed-v1", **COMMON)
+    _, info = env.reset(seed=0)
+    assert info["stage"].shape == (1,) and int(info["stage"][0]) == 0
+    assert not bool(info["grasped"][0]) and not bool(info["aligned"][0])
+    env.close()
+
+
+def test_the_raw_maniskill_task_is_unchanged():
+    import mani_skill.envs  # noqa: F401
+
+    env = gym.make("PegInsertionSide-v1", obs_mode="state", sim_backend="physx_cpu", render_backend="cpu")
+    _, info = env.reset(seed=0)
+    assert not {"grasped", "aligned", "stage"} & set(info)
+    env.close()
