@@ -5,15 +5,17 @@ demos, the clone kept at its best on a held-out demo, a gradual hand-over from t
 planner) and its reward: the env's task stages (``info["stage"]``: 0 .. num_stages, the last one
 success) densified by one small discriminator per stage on the latent,
 
-    r = (3 k + tanh D_k(z')) / (3 n)   for stage k < n,     r = 1 at success (k = n),
+    r = (3 k + tanh D_k(z')) / (3 n) + 1   for stage k < n,     r = 2 at success (k = n),
 
-where z' is the latent of the state the transition reached. Each term stays inside its stage's
-band [(3k - 1) / 3n, (3k + 1) / 3n], so the reward rises with the stage whatever the
-discriminators say; r lies in [-1/(3n), 1]. D_k learns to tell states of stage k + 1 (positives)
-from states of stage k (negatives), on demo and agent states alike, so within stage k it rises
-towards the states that reach the next stage. The env's own reward is not used: the stages are
-the sparse signal. ``reward_learning=stage_only`` leaves the discriminators out (r = k / n), the
-behaviour of the released code, whose discriminators never switch on.
+where z' is the latent of the state the transition reached, and the + 1 keeps rewards positive.
+Each stage keeps its band [1 + (3k - 1) / 3n, 1 + (3k + 1) / 3n], so the reward rises with the
+stage whatever the discriminators say; r lies in [1 - 1/(3n), 2]. As in DrS, which DEMO³ builds
+on, D_k tells apart the stage-k states of episodes that went on past stage k (positives: every
+demo's, and the agent's that progressed) from the stage-k states of episodes that never left it
+(negatives), so within a stage the reward rises towards states from which progress followed.
+The env's own reward is not used: the stages are the sparse signal. ``reward_learning=stage_only``
+leaves the discriminators out (r = k / n + 1), the behaviour of the released code, whose
+discriminators never switch on.
 """
 from __future__ import annotations
 
@@ -34,7 +36,7 @@ def stage_reward(stage: torch.Tensor, logits: torch.Tensor | None, num_stages: i
         index = k.clamp(max=num_stages - 1).unsqueeze(0)
         bonus = torch.tanh(logits.gather(0, index).squeeze(0))
         bonus = torch.where(k == num_stages, torch.zeros_like(bonus), bonus)
-    return (3 * k.float() + bonus) / (3 * num_stages)
+    return (3 * k.float() + bonus) / (3 * num_stages) + 1
 
 
 class DEMO3Agent(MoDemAgent):
@@ -57,13 +59,15 @@ class DEMO3Agent(MoDemAgent):
         with torch.no_grad():
             return stage_reward(stage, self.logits(z) if self.use_discriminators else None, self.num_stages)
 
-    def train_discriminators(self, z: torch.Tensor, stage: torch.Tensor) -> float | None:
-        """One step for every stage with both classes in the batch (D_k: stage k+1 vs stage k);
-        returns the mean loss, None when no stage had both."""
+    def train_discriminators(self, z: torch.Tensor, stage: torch.Tensor, best: torch.Tensor) -> float | None:
+        """One step for every stage with both classes in the batch: D_k on stage-k latents, whose
+        episode went past k (``best`` > k: 1) or never did (0). Returns the mean loss, None when no
+        stage had both."""
         logits, losses = self.logits(z), []
         for k in range(self.num_stages):
-            positive, negative = logits[k][stage == k + 1], logits[k][stage == k]
-            if len(positive) and len(negative):
+            here = stage == k
+            positive, negative = logits[k][here & (best > k)], logits[k][here & (best <= k)]
+            if len(positive) and len(negative):  # each class weighs the same, however many it has
                 losses.append(F.binary_cross_entropy_with_logits(positive, torch.ones_like(positive))
                               + F.binary_cross_entropy_with_logits(negative, torch.zeros_like(negative)))
         if not losses:
@@ -80,7 +84,7 @@ class DEMO3Agent(MoDemAgent):
             next_z = self.model.encode(flatten_batch(batch["obs"], self.shapes)[1:])
         metrics = {}
         if self.use_discriminators:
-            loss = self.train_discriminators(next_z, batch["task_stage"])
+            loss = self.train_discriminators(next_z, batch["task_stage"], batch["episode_best_stage"])
             if loss is not None:
                 metrics["disc_loss"] = loss
         batch = dict(batch, reward=self.reward(next_z, batch["task_stage"]).unsqueeze(-1))

@@ -84,9 +84,7 @@ class MoDemAgent(TDMPC2Agent):
         if not self.pretrained:
             self.pretrain()
         if explore and self.rng.random() < self.bc_probability():
-            tensors = {k: torch.as_tensor(np.asarray(obs[k], np.float32), device=self.device).unsqueeze(0)
-                       for k in self.shapes}
-            return self.bc_model.pi(self.bc_model.encode(flatten_batch(tensors, self.shapes)))[0][0].cpu().numpy()
+            return self.bc_model.pi(self.encode_obs(obs, self.bc_model))[0][0].cpu().numpy()
         return self.plan(self.encode_obs(obs), explore).cpu().numpy()
 
     # -- replay with demos -------------------------------------------------------------------------
@@ -98,7 +96,8 @@ class MoDemAgent(TDMPC2Agent):
         """A batch of which a Binomial(batch, demo_fraction) share comes from the demos."""
         size = self.cfg["batch_size"]
         n_demo = int(self.rng.binomial(size, self.demo_fraction()))
-        parts = [buffer.sample(n, self.device) for buffer, n in ((self.demos, n_demo), (self.buffer, size - n_demo)) if n]
+        parts = [buffer.sample(n, self.device)
+                 for buffer, n in ((self.demos, n_demo), (self.buffer, size - n_demo)) if n]
         self.last_demo_count = n_demo
         return concat_batches(parts)
 

@@ -50,7 +50,8 @@ def check(cfg) -> None:
     path, count = cfg.demos.path, cfg.demos.count
     meta = read_meta(path)
     recorded = meta.get("platform_env", {})
-    fix = f"record demos for this env (`python -m platform.demos record env={cfg.env.name} count={count}`) or set demos.path"
+    fix = (f"record demos for this env (`python -m platform.demos record env={cfg.env.name} count={count}`) "
+           "or set demos.path")
     if recorded.get("id") != cfg.env.id:
         raise DemoError(f"{path} was recorded on {recorded.get('id')}, this job runs {cfg.env.id}; {fix}")
     for key in ("control_mode", "reward_mode"):
@@ -124,9 +125,9 @@ def record(cfg, count: int, out: Path, seed: int) -> dict:
     import h5py
     from omegaconf import OmegaConf
 
-    from platform.tasks import make_env
+    from platform.tasks import TOY_ENVS, make_env
 
-    maniskill = cfg.env.id not in ("PointMass-v0", "PointMassHaptic-v0")
+    maniskill = cfg.env.id not in TOY_ENVS
     env = make_env(cfg.env)
     expert = make_expert(cfg.env, env)
     kept, attempts, started = [], 0, time.perf_counter()

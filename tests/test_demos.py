@@ -104,9 +104,41 @@ def test_the_demo3_reward_rises_with_the_stage_and_stays_in_its_range():
     bands = [reward[stage == k] for k in range(n + 1)]
     for k in range(n):
         assert bands[k].max() < bands[k + 1].min()  # a higher stage always pays more
-        assert bands[k].min() >= (3 * k - 1) / (3 * n) - 1e-7 and bands[k].max() <= (3 * k + 1) / (3 * n) + 1e-7
-    assert torch.all(bands[n] == 1.0) and reward.min() >= -1 / (3 * n) - 1e-7
-    torch.testing.assert_close(stage_reward(stage, None, n), stage / n)  # stage_only: the count alone
+        assert bands[k].min() >= 1 + (3 * k - 1) / (3 * n) - 1e-6 and bands[k].max() <= 1 + (3 * k + 1) / (3 * n) + 1e-6
+    assert torch.all(bands[n] == 2.0) and reward.min() >= 1 - 1 / (3 * n) - 1e-6
+    torch.testing.assert_close(stage_reward(stage, None, n), stage / n + 1)  # stage_only: the count alone
+
+
+def test_replay_labels_each_transition_with_the_best_stage_of_its_episode():
+    from agents.common.buffer import ReplayBuffer
+
+    buffer = ReplayBuffer(100, {"state": (1,)}, 1, horizon=1, seed=0)
+    for episode, stages in enumerate(([0, 1, 2, 1, 0], [0, 0, 1, 0, 0])):  # the first goes on to stage 2
+        for t, stage in enumerate(stages):
+            buffer.add({"state": [episode]}, np.zeros(1), 0.0, {"state": [episode]}, t == 4, stage)
+    batch = buffer.sample(200)
+    episode, best = batch["obs"]["state"][0, :, 0], batch["episode_best_stage"][0]
+    assert set(best[episode == 0].tolist()) == {2} and set(best[episode == 1].tolist()) == {1}
+    assert set(batch["task_stage"][0][episode == 0].tolist()) <= {0, 1, 2}
+
+
+def test_demo3_discriminators_learn_which_states_of_a_stage_lead_on(demos):
+    """Stage-1 latents of episodes that went on (positives) sit apart from those of episodes that
+    stalled there: D_1 learns to tell them, and the stage-1 reward follows it inside its band."""
+    demo3, _ = agent("demo3", demos)
+    n, latent = demo3.num_stages, demo3.cfg["latent_dim"]
+    torch.manual_seed(0)
+    z = torch.cat([torch.rand(256, latent) + 0.5, torch.rand(256, latent) - 0.5])
+    stage = torch.ones(512, dtype=torch.long)
+    best = torch.cat([torch.full((256,), n), torch.ones(256, dtype=torch.long)])
+    before = demo3.reward(z, stage)
+    for _ in range(200):
+        demo3.train_discriminators(z, stage, best)
+    reward = demo3.reward(z, stage)
+    width = 2 / (3 * n)
+    assert abs(before[:256].mean() - before[256:].mean()) < 0.1 * width  # untrained: no preference
+    assert reward[:256].mean() > reward[256:].mean() + 0.5 * width
+    assert reward.min() >= 1 + 2 / (3 * n) - 1e-6 and reward.max() <= 1 + 4 / (3 * n) + 1e-6  # stage 1's band
 
 
 def test_modem_draws_its_demo_share_on_its_linear_schedule(demos):
@@ -144,7 +176,7 @@ def test_behaviour_cloning_lowers_the_action_error_on_the_demos(demos):
     assert np.abs(modem.act(obs, explore=True) - expected).max() < 0.5
 
 
-def test_demo3_keeps_the_clone_best_on_its_held_out_demo(demos):
+def test_demo3_holds_out_one_demo_to_pick_its_clone(demos):
     demo3, _ = agent("demo3", demos, "method.bc_iterations=60", "method.bc_validation_every=20")
     assert demo3.bc_validation.episode_count == 1 and demo3.bc_train.episode_count == 9
     demo3.pretrain()

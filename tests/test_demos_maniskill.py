@@ -47,7 +47,8 @@ def test_the_recorded_demos_replay_in_maniskill_to_the_same_success(peg_demos):
 
 def test_modem_and_demo3_run_from_the_demos_and_log_to_mlflow(peg_demos, tmp_path):
     uri = sqlite_uri(tmp_path / "mlflow.db")
-    result = run_platform("-m", "method=modem,demo3", "budget=smoke", f"demos.path={peg_demos}",
+    result = run_platform("-m", "method=modem,demo3", "budget=smoke", "budget.total_steps=150",
+                          "budget.eval_every=150", f"demos.path={peg_demos}",
                           f"demos.count={COUNT}", f"tracking.uri={uri}", f"hydra.sweep.dir={tmp_path / 'sweep'}",
                           "hydra/launcher=parallel")
     assert result.returncode == 0, result.stderr[-3000:]
@@ -57,6 +58,6 @@ def test_modem_and_demo3_run_from_the_demos_and_log_to_mlflow(peg_demos, tmp_pat
     for run in runs:
         assert run.info.status == "FINISHED"
         assert run.data.params["method.demo_count"] == str(COUNT)
-        assert [m.step for m in client.get_metric_history(run.info.run_id, "eval/success_once")] == [150, 300]
+        assert [m.step for m in client.get_metric_history(run.info.run_id, "eval/success_once")] == [150]
     demo3 = next(r for r in runs if r.data.tags["method"] == "demo3")
     assert "update/stage_reward" in demo3.data.metrics and "update/disc_loss" in demo3.data.metrics

@@ -70,8 +70,9 @@ def demo_runs(toy_runs, tmp_path_factory):
     demos = tmp_path_factory.mktemp("toy_demos") / "point_mass.h5"
     record(compose(["env=point_mass"]), 10, demos, seed=0)
     jobs = {m: start_platform(f"method={m}", "env=point_mass", "budget=toy", "budget.total_steps=600",
-                              "budget.eval_every=600", "seed=0", "torch_threads=1", f"demos.path={demos}",
-                              f"tracking.uri={uri}", f"hydra.run.dir={tmp / m}", log=tmp / f"{m}.log")
+                              "budget.eval_every=600", "budget.eval_episodes=3", "seed=0", "torch_threads=1",
+                              f"demos.path={demos}", f"tracking.uri={uri}", f"hydra.run.dir={tmp / m}",
+                              log=tmp / f"{m}.log")
             for m in DEMO_METHODS}
     for method, job in jobs.items():
         assert job.wait(timeout=1200) == 0, (tmp / f"{method}.log").read_text()[-3000:]

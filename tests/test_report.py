@@ -242,7 +242,7 @@ def test_an_experiment_launches_its_matrix_and_make_figures_draws_it(tmp_path):
     assert made.returncode == 0, made.stderr
     target = out / "fig6_ablations" / "smoke"
     assert (target / "fig6_ablations.png").stat().st_size > 0
-    assert "| full method | MBRL | PointMassHaptic-v0 | — | 0 | 300 | 50 | 1 | 1 of 5 |" in (target / "table1.md").read_text()
+    assert "| full method | MBRL | PointMassHaptic-v0 | dense | 0 | 300 | 50 | 1 | 1 of 5 |" in (target / "table1.md").read_text()
     assert pd.read_csv(target / "runs.csv").used.sum() == 4
 
 

@@ -32,11 +32,11 @@ class WorldModelAgent:
     def attention(self, obs: dict) -> None:
         return None  # CG-THWM's haptic encoder has one
 
-    def encode_obs(self, obs: dict) -> torch.Tensor:
-        """One observation dict (numpy) -> its latent, (1, latent)."""
+    def encode_obs(self, obs: dict, model=None) -> torch.Tensor:
+        """One observation dict (numpy) -> its latent, (1, latent), by ``model`` (default: the agent's)."""
         tensors = {k: torch.as_tensor(np.asarray(obs[k], np.float32), device=self.device).unsqueeze(0)
                    for k in self.shapes}
-        return self.model.encode(flatten_batch(tensors, self.shapes))
+        return (model or self.model).encode(flatten_batch(tensors, self.shapes))
 
     @torch.no_grad()
     def act(self, obs: dict, explore: bool) -> np.ndarray:

@@ -22,6 +22,7 @@ class ReplayBuffer:
         self.task_stage = np.zeros(capacity, np.int8)
         self.has_action = np.zeros(capacity, bool)
         self.episode = np.full(capacity, -1, np.int64)
+        self.episode_best = np.zeros(1024, np.int8)  # per episode id: the highest task stage reached so far
         self.size = self.cursor = self.episode_count = 0
         self._open = False  # whether the current episode has an observation in the buffer
         self.rng = np.random.default_rng(seed)
@@ -51,6 +52,9 @@ class ReplayBuffer:
             previous = (self.cursor - 1) % self.capacity
             self.action[previous], self.reward[previous], self.has_action[previous] = action, reward, True
             self.task_stage[previous] = task_stage
+        if self.episode_count >= len(self.episode_best):
+            self.episode_best = np.concatenate([self.episode_best, np.zeros_like(self.episode_best)])
+        self.episode_best[self.episode_count] = max(self.episode_best[self.episode_count], task_stage)
         self._write(next_obs)
         if done:
             self._open = False
@@ -67,7 +71,8 @@ class ReplayBuffer:
 
     def sample(self, batch_size: int, device: str = "cpu") -> dict:
         """A batch of sub-trajectories: obs {k: (H+1, B, ...)}, action (H, B, A), reward (H, B, 1),
-        task_stage (H, B) (int64), and with priorities the importance weights (B, 1)."""
+        task_stage (H, B) (int64) and episode_best_stage (H, B) (the highest stage of each
+        transition's episode so far), and with priorities the importance weights (B, 1)."""
         starts = np.empty(0, np.int64)
         for _ in range(100):
             if self.prioritized:
@@ -86,7 +91,9 @@ class ReplayBuffer:
         batch = {"obs": {k: torch.from_numpy(v[slots]).to(device) for k, v in self.obs.items()},
                  "action": torch.from_numpy(self.action[slots[:-1]]).to(device),
                  "reward": torch.from_numpy(self.reward[slots[:-1]]).unsqueeze(-1).to(device),
-                 "task_stage": torch.from_numpy(self.task_stage[slots[:-1]].astype(np.int64)).to(device)}
+                 "task_stage": torch.from_numpy(self.task_stage[slots[:-1]].astype(np.int64)).to(device),
+                 "episode_best_stage": torch.from_numpy(
+                     self.episode_best[self.episode[slots[:-1]]].astype(np.int64)).to(device)}
         if self.prioritized:
             p = self.priority[: self.size] ** self.alpha
             weights = (self.size * p[starts] / p.sum()) ** -self.beta
@@ -103,6 +110,7 @@ class ReplayBuffer:
                   "reward": self.reward[:n], "task_stage": self.task_stage[:n], "has_action": self.has_action[:n],
                   "episode": self.episode[:n],
                   "priority": None if self.priority is None else self.priority[:n]}
+        arrays["episode_best"] = self.episode_best[:self.episode_count + 1]
         return arrays | {"size": n, "cursor": self.cursor, "episode_count": self.episode_count,
                          "open": self._open, "rng": self.rng.bit_generator.state}
 
@@ -115,6 +123,9 @@ class ReplayBuffer:
         if self.priority is not None:
             self.priority[:n] = state["priority"]
         self.size, self.cursor, self.episode_count = n, state["cursor"], state["episode_count"]
+        best = state["episode_best"]
+        self.episode_best = np.zeros(max(1024, 2 * len(best)), np.int8)
+        self.episode_best[:len(best)] = best
         self._open = state["open"]
         self.rng.bit_generator.state = state["rng"]
 
@@ -122,7 +133,7 @@ class ReplayBuffer:
 def concat_batches(parts: list[dict]) -> dict:
     """One batch from several buffers' samples, along the batch dimension."""
     batch = {"obs": {k: torch.cat([p["obs"][k] for p in parts], 1) for k in parts[0]["obs"]}}
-    for key in ("action", "reward", "task_stage"):
+    for key in ("action", "reward", "task_stage", "episode_best_stage"):
         batch[key] = torch.cat([p[key] for p in parts], 1)
     if "weight" in parts[0]:
         batch["weight"] = torch.cat([p["weight"] for p in parts], 0)

@@ -13,7 +13,7 @@ from platform.report.style import METHODS
 SETUP = {"Env": "env.id", "Reward": "env.reward_mode", "Demos": "method.demo_count",
          "Interactions": "budget.total_steps", "Episode length": "env.max_episode_steps",
          "Eval episodes": "budget.eval_episodes"}
-ABSENT = {"method.demo_count": "0"}  # a key other configs lack (the point mass has no reward_mode) shows as —
+ABSENT = {"method.demo_count": "0"}  # any other key a run lacks shows as —
 # DEMO³ trains on its stage reward (agents/demo3.py), not on the env's: its Reward cell says so.
 OWN_REWARD = "method.reward_learning"
 

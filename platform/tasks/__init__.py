@@ -4,9 +4,12 @@ from __future__ import annotations
 from platform.tasks.maniskill import make_vector_env
 
 
+TOY_ENVS = ("PointMass-v0", "PointMassHaptic-v0")  # built in; every other id is a ManiSkill task
+
+
 def make_env(env_cfg):
     """One env in the dict interface: a ManiSkill task, or a built-in point mass."""
-    if env_cfg.id in ("PointMass-v0", "PointMassHaptic-v0"):
+    if env_cfg.id in TOY_ENVS:
         from platform.tasks.point_mass import PointMass
 
         reward_mode = env_cfg.get("reward_mode") or "dense"
@@ -19,4 +22,4 @@ def make_env(env_cfg):
     return make_maniskill_env(env_cfg)
 
 
-__all__ = ["make_env", "make_vector_env"]
+__all__ = ["TOY_ENVS", "make_env", "make_vector_env"]
