@@ -37,7 +37,6 @@ class MoDemAgent(TDMPC2Agent):
         if self.bc_iterations is None:  # MoDem: 2 x demos x episode length
             self.bc_iterations = 2 * len(episodes) * cfg["episode_length"]
         self.pretrained, self.bc_losses, self.bc_model = False, [], None
-        self.last_demo_count = 0
 
     # -- behaviour cloning -------------------------------------------------------------------------
     def bc_loss(self, batch: dict) -> torch.Tensor:
@@ -98,7 +97,6 @@ class MoDemAgent(TDMPC2Agent):
         n_demo = int(self.rng.binomial(size, self.demo_fraction()))
         parts = [buffer.sample(n, self.device)
                  for buffer, n in ((self.demos, n_demo), (self.buffer, size - n_demo)) if n]
-        self.last_demo_count = n_demo
         return concat_batches(parts)
 
     def extra_state(self) -> dict:

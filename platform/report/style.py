@@ -1,8 +1,8 @@
 """How each of the paper's methods appears in every figure and table: its name, its colour
 (fixed across all figures) and its class in Table I. CG-THWM is drawn last, on top.
 
-This is the paper's roster, so it also names the methods an experiment may declare before they
-exist in ``agents/`` (their rows are reported missing).
+This is the paper's roster: the methods an experiment may declare (a declared row without a
+finished run is reported missing).
 """
 from __future__ import annotations
 
