@@ -8,3 +8,15 @@ if not str(getattr(sys.modules.get("platform"), "__file__", "")).startswith(str(
     sys.modules.pop("platform", None)
     sys.path.insert(0, str(ROOT))
     importlib.import_module("platform")
+
+
+def pytest_configure(config):
+    # `make test` runs two pytest workers on two cores: one torch/OpenMP thread each (and in the
+    # platform subprocesses they start), or the spinning thread pools slow both workers down.
+    import os
+
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        os.environ["OMP_NUM_THREADS"] = "1"
+        import torch
+
+        torch.set_num_threads(1)

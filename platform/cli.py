@@ -8,6 +8,7 @@ before any job starts or any run is created.
 """
 from __future__ import annotations
 
+import functools
 import re
 import sys
 from pathlib import Path
@@ -106,11 +107,14 @@ def expand_ranges(overrides: list[str], int_keys: set[str]) -> tuple[list[str], 
     return result, expanded_any
 
 
-def _int_keys(cfg) -> set[str]:
+@functools.lru_cache(maxsize=32)
+def _int_keys(group_selection: tuple[str, ...]) -> frozenset[str]:
+    """The integer keys of the config these group choices compose (cached: a sweep, or the schema
+    test's hundreds of command lines, asks again for the same few selections)."""
     from platform.tracking import flatten
 
-    flat = flatten(OmegaConf.to_container(cfg, resolve=False))
-    return {k for k, v in flat.items() if isinstance(v, int) and not isinstance(v, bool)}
+    flat = flatten(OmegaConf.to_container(compose(list(group_selection)), resolve=False))
+    return frozenset(k for k, v in flat.items() if isinstance(v, int) and not isinstance(v, bool))
 
 
 def group_options(group: str) -> list[str]:
@@ -299,6 +303,7 @@ def _check_resumable(cfg, key: str, runs_by_key: dict) -> str:
 
 def preflight(argv: list[str]) -> list[str]:
     """Returns the argv Hydra should see; raises UsageError on a bad command line."""
+    from agents.params import DEMO_PARAMS, PARAMS
     from platform import tracking
 
     flags, overrides = split_argv(argv)
@@ -308,7 +313,7 @@ def preflight(argv: list[str]) -> list[str]:
     _check_group_choices(group_selection)
     _check_launcher(_launcher_choice(overrides))
     matrix = declared_matrix(group_selection, overrides)
-    overrides, expanded = expand_ranges(overrides + matrix, _int_keys(compose(group_selection)))
+    overrides, expanded = expand_ranges(overrides + matrix, _int_keys(tuple(group_selection)))
     if (expanded or aliased or matrix) and not ({"-m", "--multirun"} & set(flags)):
         flags = ["--multirun"] + flags
 
@@ -326,7 +331,7 @@ def preflight(argv: list[str]) -> list[str]:
             _check_sweep_size(len(jobs), cfg.launch.max_jobs)
         if cfg.checkpoint.resume:
             _check_checkpoint(cfg.checkpoint.resume, "checkpoint.resume")
-        if "demo_path" in cfg.method:  # a method that learns from demonstrations
+        if issubclass(PARAMS[cfg.method.name], DEMO_PARAMS):  # a method that learns from demonstrations
             _check_demos(cfg)
         uri = tracking.resolve_uri(cfg.tracking.uri)
         if uri not in checked_uris:

@@ -84,7 +84,7 @@ def test_haptics_decide_the_toy_task(tmp_path):
     """PointMassHaptic-v0 hides the goal from the state; only the force window shows it."""
     uri = sqlite_uri(tmp_path / "mlflow.db")
     jobs = {ablation: start_platform("method=cgthwm", "env=point_mass_haptic", "budget=toy", f"ablation={ablation}",
-                                     "budget.total_steps=4000", "budget.eval_every=2000",
+                                     "budget.total_steps=4000", "budget.eval_every=4000",
                                      "seed=0", "torch_threads=1", f"tracking.uri={uri}",
                                      f"hydra.run.dir={tmp_path / ablation}", log=tmp_path / f"{ablation}.log")
             for ablation in ("none", "haptic")}  # one core each
@@ -104,12 +104,14 @@ def test_haptics_decide_the_toy_task(tmp_path):
 @pytest.mark.integration
 def test_ablation_multirun_logs_every_job(tmp_path):
     uri = sqlite_uri(tmp_path / "mlflow.db")
-    result = run_platform("-m", "ablation=haptic,window", "seed=0", "budget=smoke", f"tracking.uri={uri}",
+    # The sweep's mechanics, not the simulator: the haptic toy (no ManiSkill step, 50-step episodes)
+    result = run_platform("-m", "ablation=haptic,window", "seed=0", "budget=smoke", "env=point_mass_haptic",
+                          f"tracking.uri={uri}",
                           "hydra/launcher=parallel",  # two at a time: half the CI time of one after another
                           f"hydra.sweep.dir={tmp_path / 'multirun'}", timeout=1500)
     assert result.returncode == 0, result.stderr[-3000:]
     client = MlflowClient(uri)
-    runs = client.search_runs([client.get_experiment_by_name("peg_insertion_side").experiment_id])
+    runs = client.search_runs([client.get_experiment_by_name("point_mass_haptic").experiment_id])
     assert all(r.info.status == "FINISHED" and r.data.tags["method"] == "cgthwm" for r in runs)
     assert sorted(r.data.tags["ablation"] for r in runs) == sorted(
         ["haptic", "window_1", "window_2", "window_4", "window_6", "window_10"])

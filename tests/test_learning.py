@@ -14,7 +14,8 @@ METHODS = ("tdmpc2", "tdmpc")
 def toy_runs(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("toy")
     uri = sqlite_uri(tmp / "mlflow.db")
-    jobs = {m: start_platform(f"method={m}", "env=point_mass", "budget=toy", "seed=0", "torch_threads=1",
+    jobs = {m: start_platform(f"method={m}", "env=point_mass", "budget=toy", "budget.eval_every=2500", "seed=0",
+                              "torch_threads=1",
                               f"tracking.uri={uri}", f"hydra.run.dir={tmp / m}", log=tmp / f"{m}.log")
             for m in METHODS}  # one core each
     for method, job in jobs.items():

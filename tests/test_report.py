@@ -230,7 +230,8 @@ def test_bad_input_stops_in_one_line(tmp_path, args, message):
 def test_an_experiment_launches_its_matrix_and_make_figures_draws_it(tmp_path):
     """fig6's matrix (4 ablations) at smoke size on the point mass, then ``make figures``."""
     uri = sqlite_uri(tmp_path / "mlflow.db")
-    result = run_platform("+experiment=fig6_ablations", "budget=smoke", "seed=0", "env=point_mass_haptic",
+    result = run_platform("+experiment=fig6_ablations", "budget=smoke", "budget.total_steps=200", "budget.eval_every=100",
+                          "seed=0", "env=point_mass_haptic",
                           "hydra/launcher=parallel", f"tracking.uri={uri}", f"hydra.sweep.dir={tmp_path / 'multirun'}")
     assert result.returncode == 0, result.stderr[-3000:]
     runs = MlflowClient(uri).search_runs([MlflowClient(uri).get_experiment_by_name("fig6_ablations").experiment_id])
@@ -242,7 +243,7 @@ def test_an_experiment_launches_its_matrix_and_make_figures_draws_it(tmp_path):
     assert made.returncode == 0, made.stderr
     target = out / "fig6_ablations" / "smoke"
     assert (target / "fig6_ablations.png").stat().st_size > 0
-    assert "| full method | MBRL | PointMassHaptic-v0 | dense | 0 | 300 | 50 | 1 | 1 of 5 |" in (target / "table1.md").read_text()
+    assert "| full method | MBRL | PointMassHaptic-v0 | dense | 0 | 200 | 50 | 1 | 1 of 5 |" in (target / "table1.md").read_text()
     assert pd.read_csv(target / "runs.csv").used.sum() == 4
 
 

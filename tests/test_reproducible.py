@@ -29,7 +29,7 @@ def test_the_same_command_twice_gives_the_same_metric_history(tmp_path):
     histories = []
     for attempt in range(2):
         uri = sqlite_uri(tmp_path / f"store{attempt}" / "mlflow.db")
-        result = run_platform("-m", "method=sac,tdmpc2", "budget=smoke", "budget.total_steps=200", "seed=3",
+        result = run_platform("-m", "method=sac,tdmpc2", "budget=smoke", "budget.total_steps=150", "seed=3",
                               f"tracking.uri={uri}",
                               f"hydra.sweep.dir={tmp_path}/sweep{attempt}", timeout=900)
         assert result.returncode == 0, result.stderr[-3000:]

@@ -19,7 +19,7 @@ def slurm():
         done = subprocess.run(CLUSTER + [step], capture_output=True, text=True, timeout=900)
         assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-3000:]
     yield
-    subprocess.run(CLUSTER + ["stop"], capture_output=True, text=True, timeout=300)
+    subprocess.run(CLUSTER + ["stop", "--purge"], capture_output=True, text=True, timeout=300)
 
 
 def _status(sweep, uri) -> str:

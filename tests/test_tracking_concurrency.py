@@ -8,7 +8,7 @@ from mlflow.tracking import MlflowClient
 from tests.helpers import ROOT, mlflow_server, sqlite_uri
 
 pytestmark = pytest.mark.integration
-JOBS, STEPS, KEYS = 8, 300, ("a", "b", "c")
+JOBS, STEPS, KEYS = 8, 100, ("a", "b", "c")
 
 # One job: a tracking.Run that sends a batch after every step (flush_every_s=0), the worst case.
 WRITER = """

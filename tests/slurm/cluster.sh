@@ -3,7 +3,8 @@
 # submitit SLURM launcher. Runs everything as root, without systemd.
 #
 #   cluster.sh install          apt-get the packages (no-op when present)
-#   cluster.sh start            start munged, mariadbd, slurmdbd, slurmctld, slurmd
+#   cluster.sh start            start munged, mariadbd, slurmdbd, slurmctld, slurmd (from an
+#                               empty state dir unless all already run)
 #   cluster.sh stop [--purge]   cancel jobs, stop all daemons (--purge: rm state dir)
 #   cluster.sh status           sinfo + daemon states; exit 0 only if all run
 #
@@ -246,9 +247,9 @@ cmd_start() {
         echo "export SLURM_CONF=$CONF"
         return 0
     fi
-    # partial/unhealthy state: clean restart (keeps the state dir)
-    cmd_stop >/dev/null 2>&1 || true
-    rm -f "$D"/run/*.pid
+    # partial/unhealthy state: start from nothing. A killed earlier run leaves job records, keys
+    # and spool files that a new munged/slurmd rejects (no jobs survive a restart anyway).
+    cmd_stop --purge >/dev/null 2>&1 || true
     write_configs
     # any failure below (set -e) exits; tear down what came up, keep the logs
     trap 'rc=$?; ((rc == 0)) || { log "start failed; stopping what came up (logs in $D/log)"; cmd_stop >/dev/null 2>&1 || true; }' EXIT
