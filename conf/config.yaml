@@ -20,6 +20,12 @@ checkpoint:                # every method: networks, optimizers, replay buffer, 
   every: ${budget.eval_every}   # env steps between checkpoints (also on SIGTERM/SIGUSR2 and at the end); 0: only those
   path: ${hydra:runtime.output_dir}/checkpoint.pt
   resume: null             # another run's checkpoint.pt to start a NEW run from (e.g. with a longer budget)
+trial:                     # set by hydra/sweeper=study for each of its trials (platform/sweep.py); null otherwise
+  study: null              # the Optuna study's name
+  storage: null            # its storage URL
+  number: null             # the trial's number in the study
+  objective: eval/success_once   # the evaluation metric reported after each evaluation, and returned
+  parent_run: null         # the study's MLflow run, this trial's run is its child
 launch:
   max_parallel: null       # jobs at once: hydra/launcher=parallel: null = cores // torch_threads; slurm: array limit
   max_jobs: 500            # a sweep of more jobs stops in the preflight (a typo guard); raise it to launch more

@@ -202,6 +202,17 @@ def _check_checkpoint(path, what: str) -> None:
         raise UsageError(f"{what}: {exc}") from None
 
 
+def _check_study(job: list[str]) -> None:
+    """hydra/sweeper=study: the search space, the storage and the study (platform/sweep.py)."""
+    from platform.schema import plain
+    from platform.sweep import SweepError, check_study
+
+    try:
+        check_study(plain(compose(job, return_hydra_config=True).hydra.sweeper))
+    except SweepError as exc:
+        raise UsageError(str(exc)) from None
+
+
 def _check_demos(cfg) -> None:
     from platform.demos import DemoError, check
 
@@ -329,6 +340,11 @@ def preflight(argv: list[str]) -> list[str]:
         check_job(cfg, choices, launcher)
         if job is jobs[0]:
             _check_sweep_size(len(jobs), cfg.launch.max_jobs)
+            if choices.get("hydra/sweeper") == "study":
+                if len(jobs) > 1:
+                    raise UsageError(f"a study sweeps its search space (sweeps/{cfg.method.name}.yaml), not the "
+                                     f"command line's {len(jobs)} jobs; give one value per key (e.g. seed=0)")
+                _check_study(job)
         if cfg.checkpoint.resume:
             _check_checkpoint(cfg.checkpoint.resume, "checkpoint.resume")
         if issubclass(PARAMS[cfg.method.name], DEMO_PARAMS):  # a method that learns from demonstrations

@@ -79,13 +79,14 @@ def _eta(seconds: float) -> str:
     return f"{hours}:{minutes:02d}:{secs:02d}"
 
 
-def train(cfg: DictConfig, run, stop) -> float:
+def train(cfg: DictConfig, run, stop, prune=None) -> float:
     """Trains ``cfg.method`` on ``cfg.env`` for ``cfg.budget.total_steps``, logging to ``run``.
 
     Checkpoints every ``cfg.checkpoint.every`` steps and at the end; when ``stop`` (a StopRequest)
     is signalled, checkpoints at the end of the current step and raises ``Stopped``. A reopened
-    ``run`` continues from the checkpoint it points at. Returns the last evaluation's success rate
-    (the objective for sweeps).
+    ``run`` continues from the checkpoint it points at. ``prune(step, metrics)``, a study's trial
+    (platform/sweep.py), hears every evaluation; when it answers True training ends there. Returns the
+    last evaluation's ``cfg.trial.objective`` (the success rate by default: the objective for sweeps).
     """
     from agents import make_agent
     from agents.common.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
@@ -230,12 +231,16 @@ def train(cfg: DictConfig, run, stop) -> float:
                          eval_metrics["eval/return"], _eta(eta))
                 interval_start, interval_steps = time.perf_counter(), 0
                 update_seconds, timed_updates = 0.0, 0
+                if prune is not None and step < budget.total_steps and prune(step, eval_metrics):
+                    log.info("%s step %d: pruned by the study", tag, step)
+                    checkpoint(step)
+                    break
 
             if stop.signum is not None:  # stop_here writes the checkpoint: once, not twice on a due step
                 raise stop_here(step)
             if step == budget.total_steps or (cfg.checkpoint.every and step % cfg.checkpoint.every == 0):
                 checkpoint(step)
-        return float(eval_metrics.get("eval/success_once", float("nan")))
+        return float(eval_metrics.get(cfg.trial.objective, float("nan")))
     finally:
         env.close()
         eval_env.close()

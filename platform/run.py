@@ -14,15 +14,17 @@ from pathlib import Path
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
+from hydra.core.plugins import Plugins
 from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf, open_dict
 
 import agents
-from platform import cli, launch, tracking
+from platform import cli, launch, sweep, tracking
 from platform.loop import train
 
 log = logging.getLogger("platform.run")
 launch.register_resolvers()
+Plugins.instance().register(sweep.StudySweeper)  # hydra/sweeper=study, without a hydra_plugins package
 
 
 def _device(requested: str) -> str:
@@ -80,19 +82,24 @@ def main(cfg: DictConfig) -> float:
         "total_steps": cfg.budget.total_steps, "device": cfg.device, "torch_threads": torch.get_num_threads(),
         "job_id": OmegaConf.select(hydra_cfg, "job.id", default=""),  # SLURM's <array>_<task> under submitit
     }
+    trial = sweep.TrialReporter(cfg.trial, hydra_cfg.sweeper.pruner) if cfg.trial.number is not None else None
+    if trial is not None:  # a study's trial: a child of the study's run
+        tags |= {"mlflow.parentRunId": cfg.trial.parent_run, "study": cfg.trial.study, "trial": cfg.trial.number}
     run_name = f"{cfg.method.name}-{cfg.env.name}-{cfg.ablation.name}-s{cfg.seed}"
+    if trial is not None:
+        run_name += f"-trial{cfg.trial.number}"
     run = tracking.Run(cfg.tracking.uri, cfg.tracking.experiment, run_name, tags,
                        params=tracking.flatten(resolved), key=key, resume=cfg.resume == "auto",
                        flush_every_s=cfg.tracking.flush_every_s)
     if run.finished:
         log.info("run %s (key %s) already finished; skipped (resume=never starts a new one)", run.run_id, key)
-        return float(run.client.get_run(run.run_id).data.metrics.get("eval/success_once", float("nan")))
+        return float(run.client.get_run(run.run_id).data.metrics.get(cfg.trial.objective, float("nan")))
     if not run.reopened:
         run.log_text(OmegaConf.to_yaml(resolved), "config.yaml")
         run.log_text("\n".join(task_overrides) + "\n", "overrides.txt")
     with launch.StopRequest() as stop:
         try:
-            success = train(cfg, run, stop)
+            success = train(cfg, run, stop, None if trial is None else trial.report)
         except launch.Stopped as stopped:
             run.finish("KILLED")
             log.info("run %s %s; checkpoint written, it resumes on the next launch", run.run_id, stopped)
@@ -108,6 +115,8 @@ def main(cfg: DictConfig) -> float:
             log_file = _log_traceback()
             log.error("run %s FAILED: %s (traceback in %s)", run.run_id, cause, log_file)
             raise
+    if trial is not None:  # pruned is not failed: the run finished early, on the study's word
+        run.set_tags({"optuna_state": "PRUNED" if trial.pruned else "COMPLETE"})
     run.finish("FINISHED")
     uri = tracking.resolve_uri(cfg.tracking.uri)
     ui = f"mlflow ui --backend-store-uri {uri}" if uri.startswith("sqlite") else f"open {uri}"

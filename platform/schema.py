@@ -206,6 +206,14 @@ class Demos(Group):
     count: PositiveInt
 
 
+class Trial(Group):
+    study: str | None
+    storage: str | None
+    number: NonNegativeInt | None
+    objective: Annotated[str, Field(pattern=r"^eval/")]
+    parent_run: str | None
+
+
 class Checkpoint(Group):
     every: NonNegativeInt
     path: str
@@ -251,6 +259,7 @@ class Job(Group):
     resume: Literal["auto", "never"]
     demos: Demos
     checkpoint: Checkpoint
+    trial: Trial
     launch: Launch
     experiment: Experiment | None = None  # only with +experiment=NAME
 

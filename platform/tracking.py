@@ -28,7 +28,9 @@ MAX_METRICS_PER_BATCH = 1000  # MLflow's limits for one log_batch call
 MAX_PARAMS_PER_BATCH = 100
 MAX_TAGS_PER_BATCH = 100
 # Config keys that do not change what a job computes: where it logs, checkpoints and launches.
-NOT_IDENTITY = ("tracking", "checkpoint.path", "checkpoint.every", "resume", "launch", "torch_threads", "device")
+# trial: a killed study trial, asked again with its parameters, continues its own run
+NOT_IDENTITY = ("tracking", "checkpoint.path", "checkpoint.every", "resume", "launch", "torch_threads", "device",
+                "trial")
 
 
 class TrackingUnavailable(Exception):
@@ -110,7 +112,7 @@ def git_commit() -> str:
         return "unknown"
 
 
-def _experiment_id(client, name: str, uri: str) -> str:
+def experiment_id(client, name: str, uri: str) -> str:
     """The experiment's id, created if missing; parallel jobs may race to create it."""
     from mlflow.exceptions import MlflowException
 
@@ -203,7 +205,7 @@ class Run:
         self._logged_up_to: dict[str, int] = {}
         tags = {k: str(v) for k, v in tags.items()} | {"run_key": key}
         if previous is None:
-            self.run_id = _retrying(self.client.create_run, _experiment_id(self.client, experiment, self.uri),
+            self.run_id = _retrying(self.client.create_run, experiment_id(self.client, experiment, self.uri),
                                     run_name=run_name, tags=tags | {"attempts": "1"}).info.run_id
             self._log_params(params)
         else:

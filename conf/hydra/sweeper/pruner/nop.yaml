@@ -1,0 +1,2 @@
+# No pruning: every trial runs its whole budget.
+_target_: optuna.pruners.NopPruner
