@@ -83,10 +83,9 @@ def main(cfg: DictConfig) -> float:
         "job_id": OmegaConf.select(hydra_cfg, "job.id", default=""),  # SLURM's <array>_<task> under submitit
     }
     trial = sweep.TrialReporter(cfg.trial, hydra_cfg.sweeper.pruner) if cfg.trial.number is not None else None
+    run_name = f"{cfg.method.name}-{cfg.env.name}-{cfg.ablation.name}-s{cfg.seed}"
     if trial is not None:  # a study's trial: a child of the study's run
         tags |= {"mlflow.parentRunId": cfg.trial.parent_run, "study": cfg.trial.study, "trial": cfg.trial.number}
-    run_name = f"{cfg.method.name}-{cfg.env.name}-{cfg.ablation.name}-s{cfg.seed}"
-    if trial is not None:
         run_name += f"-trial{cfg.trial.number}"
     run = tracking.Run(cfg.tracking.uri, cfg.tracking.experiment, run_name, tags,
                        params=tracking.flatten(resolved), key=key, resume=cfg.resume == "auto",

@@ -10,7 +10,7 @@ it asks as many trials as the launcher runs at once, launches them as jobs, and 
 results. A job hears its trial through ``cfg.trial``: after every evaluation it reports the
 objective and ends early if the pruner says so (``TrialReporter``), telling the study itself.
 The same command continues a study up to its trial count; trials a killed sweep left running
-count as failed. Every trial's MLflow run is a child of the study's run, which gets the best
+count as failed and are asked again with their parameters. Every trial's MLflow run is a child of the study's run, which gets the best
 value and parameters and Optuna's plots. ``python -m platform.sweep export STUDY`` writes the
 best parameters to conf/method/tuned/<method>.yaml.
 """
@@ -98,10 +98,11 @@ def _storage(url: str):
                          "give a reachable RDB URL in hydra.sweeper.storage") from None
 
 
-def _same_space(study, space: dict) -> bool:
+def _space_json(space: dict) -> dict:
+    """A space as the study records it (its user attribute ``space``)."""
     from optuna.distributions import distribution_to_json
 
-    return study.user_attrs.get("space") == {key: distribution_to_json(d) for key, d in space.items()}
+    return {key: distribution_to_json(d) for key, d in space.items()}
 
 
 def check_study(sweeper: dict) -> None:
@@ -114,20 +115,19 @@ def check_study(sweeper: dict) -> None:
         study = optuna.load_study(study_name=sweeper["study_name"], storage=_storage(sweeper["storage"]))
     except KeyError:  # a new study
         return
-    if not _same_space(study, space):
+    if study.user_attrs.get("space") != _space_json(space):
         raise SweepError(f"study {sweeper['study_name']} in {sweeper['storage']} was run with another search "
                          "space; give a new hydra.sweeper.study_name, or the search space it was run with")
 
 
-def open_study(name: str, storage: str, direction: str, space: dict, method: str, sampler=None, pruner=None):
+def open_study(name: str, storage: str, direction: str, space: dict, method: str, pruner):
     """Creates the study (recording its space and method), or loads it: check_study ran before."""
     import optuna
-    from optuna.distributions import distribution_to_json
 
-    study = optuna.create_study(study_name=name, storage=_storage(storage), direction=direction, sampler=sampler,
-                                pruner=pruner, load_if_exists=True)
+    study = optuna.create_study(study_name=name, storage=_storage(storage), direction=direction, pruner=pruner,
+                                load_if_exists=True)
     if "space" not in study.user_attrs:
-        study.set_user_attr("space", {key: distribution_to_json(d) for key, d in space.items()})
+        study.set_user_attr("space", _space_json(space))
         study.set_user_attr("method", method)
     return study
 
@@ -190,7 +190,7 @@ class StudySweeper(Sweeper):
 
         space = distributions(load_space(self.space), f"sweeps/{self.space}.yaml")
         study = open_study(self.study_name, self.storage, self.direction, space, self.config.method.name,
-                           pruner=build_pruner(self.pruner_cfg))
+                           build_pruner(self.pruner_cfg))
         # Seeded anew by the trials so far: a continued study draws new values, not its first sweep's again
         seed = self.sampler_cfg.get("seed")
         study.sampler = instantiate(self.sampler_cfg, seed=None if seed is None else seed + len(study.trials),

@@ -40,7 +40,8 @@ def test_a_study_resumes_to_its_trial_count_prunes_nests_its_runs_and_exports(tm
     while not (states().count(TrialState.COMPLETE) == 2 and states().count(TrialState.RUNNING) == 2):
         assert first.poll() is None and time.monotonic() < deadline, (tmp_path / "first.log").read_text()[-3000:]
         time.sleep(1)
-    time.sleep(8)  # into the running trials' training
+    # At once: the next two trials are asked (RUNNING) as their jobs start; waiting longer races the
+    # sweeper telling them finished, which would leave nothing killed.
     os.killpg(first.pid, signal.SIGKILL)
     first.wait(timeout=60)
 
