@@ -1,4 +1,4 @@
-# make run | make test | make figures | make ui. Each sets up what it needs first;
+# make run | make test | make figures | make ui | make server. Each sets up what it needs first;
 # set-up is skipped when pyproject.toml and platform/setup_system.sh are unchanged.
 VENV := .venv
 PY := $(VENV)/bin/python
@@ -8,9 +8,15 @@ SYSTEM_OK := $(VENV)/.system-ok
 # make run's job: SAC on the CPU insertion tier, ~10 min on 2 cores (README "CPU tier"); RUN_ARGS
 # replaces it, ARGS adds to it (e.g. ARGS=resume=never).
 RUN_ARGS ?= env=insertion method=sac budget=cpu_tier
+# make server: an MLflow tracking server for jobs on other machines or many at once (jobs log to it
+# with tracking.uri=http://HOST:PORT); artifacts are stored by it and served through it.
+HOST ?= 127.0.0.1
+PORT ?= 5000
+SERVER_STORE ?= $(CURDIR)/mlruns/server
+BACKEND_STORE ?= sqlite:///$(SERVER_STORE)/mlflow.db
 FIGURE_ARGS := $(if $(EXPERIMENT),--experiment $(EXPERIMENT)) $(if $(TRACKING_URI),--tracking-uri $(TRACKING_URI)) $(if $(OUT),--out $(OUT))
 
-.PHONY: setup run test figures ui clean
+.PHONY: setup run test figures ui server clean
 
 setup: $(SYSTEM_OK)
 
@@ -32,8 +38,13 @@ test: setup
 figures: setup
 	$(PY) -m platform.report $(FIGURE_ARGS)
 
-ui: setup
-	$(VENV)/bin/mlflow ui --backend-store-uri sqlite:///$(CURDIR)/mlruns/mlflow.db --port 5000
+ui: setup  # the embedded store (mlruns/mlflow.db), read-only use: browse while jobs write to it
+	$(VENV)/bin/mlflow ui --backend-store-uri sqlite:///$(CURDIR)/mlruns/mlflow.db --host $(HOST) --port $(PORT)
+
+server: setup  # one worker: enough for tens of jobs logging in batches; no job-execution backend
+	mkdir -p $(SERVER_STORE)
+	MLFLOW_SERVER_ENABLE_JOB_EXECUTION=false $(VENV)/bin/mlflow server --host $(HOST) --port $(PORT) --workers 1 \
+		--backend-store-uri $(BACKEND_STORE) --artifacts-destination $(SERVER_STORE)/artifacts
 
 clean:
 	rm -rf outputs multirun reports/figures

@@ -314,6 +314,11 @@ def _check_resumable(cfg, key: str, runs_by_key: dict) -> str:
 
 def preflight(argv: list[str]) -> list[str]:
     """Returns the argv Hydra should see; raises UsageError on a bad command line."""
+    return _preflight(argv)[0]
+
+
+def _preflight(argv: list[str]) -> tuple[list[str], list]:
+    """The argv Hydra should see and the composed config of every job of the command."""
     from agents.params import DEMO_PARAMS, PARAMS
     from platform import tracking
 
@@ -371,14 +376,23 @@ def preflight(argv: list[str]) -> list[str]:
     if plan["resume"] or plan["finished"]:
         print(f"preflight: {len(jobs)} jobs: {plan['finished']} already finished (skipped), "
               f"{plan['resume']} resume their runs, {plan['new']} new", file=sys.stderr)
-    return flags + overrides
+    return flags + overrides, configs
 
 
-def run_preflight_or_exit(argv: list[str]) -> list[str]:
-    from platform.tracking import TrackingUnavailable
+def run_preflight_or_exit(argv: list[str]) -> tuple[list[str], list[tuple[str, str]]]:
+    """The checked argv, and the MLflow parent runs (uri, run id) opened for a multirun of it: one
+    per experiment its jobs log to, found by ``tracking.multirun_key``, which every job is given."""
+    from platform import tracking
 
     try:
-        return preflight(argv)
-    except (UsageError, TrackingUnavailable) as exc:
+        argv, configs = _preflight(argv)
+        if len(configs) < 2:  # a single job stays top-level (a study's one job has a parent of its own)
+            return argv, []
+        commit = tracking.git_commit()
+        key = tracking.multirun_key(argv, commit)
+        command = " ".join(a for a in argv if not a.startswith("-"))
+        parents = tracking.open_multirun_parents(configs, key, command, commit)
+        return [*argv, f"tracking.multirun_key='{key}'"], parents
+    except (UsageError, tracking.TrackingUnavailable) as exc:
         print(f"error: {exc}", file=sys.stderr)
         raise SystemExit(2)

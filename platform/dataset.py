@@ -10,6 +10,8 @@ from pathlib import Path
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_PATH = REPO_ROOT / "reports" / "dataset" / "complex_peg_hole.parquet"
+# The dataset card (README.md by hand, the figures from `card`): logged with every ComplexPeg-Hole run.
+CARD_FILES = [DEFAULT_PATH.parent / name for name in ("README.md", "coverage.png", "contact_sheet.png")]
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -3,7 +3,9 @@ from __future__ import annotations
 
 import logging
 import random
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
@@ -21,8 +23,9 @@ def seed_everything(seed: int) -> None:
 
 
 def _episodes(agent, env, n_episodes: int, first_seed: int, options: dict | None, trace: list | None,
-              stop) -> dict[str, float] | None:
-    """Means over ``n_episodes`` evaluation episodes reset with seeds first_seed + i and ``options``."""
+              stop, video=None) -> dict[str, float] | None:
+    """Means over ``n_episodes`` evaluation episodes reset with seeds first_seed + i and ``options``;
+    ``video`` (an EpisodeVideo) gets the first episode's frames."""
     returns, lengths, success_once, success_at_end = [], [], [], []
     for i in range(n_episodes):
         if stop is not None and stop.signum is not None:
@@ -30,12 +33,17 @@ def _episodes(agent, env, n_episodes: int, first_seed: int, options: dict | None
         obs, _ = env.reset(seed=first_seed + i, options=options)
         agent.reset(explore=False)
         done, episode_return, length, ever = False, 0.0, 0, False
+        filming = video is not None and i == 0
+        if filming:
+            video.add(env, obs)
         while not done:
             if trace is not None and i < TRACED_EPISODES and "haptics" in obs:
                 attention = agent.attention(obs)
                 if attention is not None:
                     trace.append((i, attention, np.linalg.norm(obs["haptics"][:, :3], axis=1)))
             obs, reward, terminated, truncated, info = env.step(agent.act(obs, explore=False))
+            if filming:
+                video.add(env, obs)
             episode_return += float(reward)
             length += 1
             ever = ever or bool(info["success"])
@@ -49,7 +57,7 @@ def _episodes(agent, env, n_episodes: int, first_seed: int, options: dict | None
 
 
 def evaluate(agent, env, n_episodes: int, first_seed: int, trace: list | None = None,
-             stop=None) -> dict[str, float] | None:
+             stop=None, video=None) -> dict[str, float] | None:
     """Deterministic episodes from fixed reset seeds, identical in every evaluation of every run.
 
     On a task whose objects come in tiers (``env.tiers``, ComplexPegHole-v1) each tier gets
@@ -58,13 +66,16 @@ def evaluate(agent, env, n_episodes: int, first_seed: int, trace: list | None = 
     estimated stratified. ``trace``: gets (episode, attention over the window, |force| of each
     frame) per step of the first TRACED_EPISODES episodes (of the first tier), for agents with
     haptic attention. ``stop``: a StopRequest; when it is signalled the evaluation is abandoned and
-    None returned (it is redone on resume)."""
+    None returned (it is redone on resume). ``video``: an EpisodeVideo for the first episode (of the
+    first tier) to be filmed in; the env must render rgb_array frames."""
     if not env.tiers:
-        metrics = _episodes(agent, env, n_episodes, first_seed, None, trace, stop)
+        metrics = _episodes(agent, env, n_episodes, first_seed, None, trace, stop, video)
         return None if metrics is None else {f"eval/{k}": v for k, v in metrics.items()}
     results, overall = {}, {}
     for tier, share in env.tiers.items():
-        metrics = _episodes(agent, env, n_episodes, first_seed, {"tier": tier}, trace if not results else None, stop)
+        first = not results
+        metrics = _episodes(agent, env, n_episodes, first_seed, {"tier": tier}, trace if first else None, stop,
+                            video if first else None)
         if metrics is None:
             return None
         for key, value in metrics.items():
@@ -95,15 +106,21 @@ def train(cfg: DictConfig, run, stop, prune=None) -> float:
     from platform.tasks import make_env
 
     seed_everything(cfg.seed)
-    env, eval_env = make_env(cfg.env), make_env(cfg.env)
+    budget = cfg.budget
+    env, eval_env = make_env(cfg.env), make_env(cfg.env, render=budget.video_every > 0)
     agent = make_agent(cfg.method.name, env.observation_space, env.action_space,
                        OmegaConf.to_container(cfg.method, resolve=True), seed=cfg.seed, device=cfg.device)
-    budget, tag = cfg.budget, f"[{cfg.method.name} seed={cfg.seed}]"
+    tag = f"[{cfg.method.name} seed={cfg.seed}]"
     run.set_tag("parameters", agent.parameter_count)
     # The contact-geometry curriculum picks each training episode's task; without it episodes
     # sample the env's full distribution into one replay buffer.
     curriculum = Curriculum(cfg.curriculum, cfg.seed) if curriculum_enabled(cfg) else None
     run.set_tag("curriculum", curriculum is not None)
+    if env.tiers and not run.reopened:  # a ComplexPeg-Hole task: its dataset card goes with the run
+        from platform.dataset import CARD_FILES
+
+        for path in CARD_FILES:
+            run.log_file(path, "dataset_card")
     if curriculum is not None:
         agent.stage_replay(cfg.curriculum.replay_mix)
     # A reopened run continues from its own checkpoint and keeps writing there; checkpoint.resume
@@ -130,6 +147,8 @@ def train(cfg: DictConfig, run, stop, prune=None) -> float:
             "step": step, "eval_due": eval_due,
             "curriculum": None if curriculum is None else curriculum.state_dict()})
         run.set_tags({"checkpoint": checkpoint_path, "checkpoint_step": step})
+        if cfg.tracking.log_checkpoints:  # large: only when asked; the artifact is the latest one
+            run.log_file(checkpoint_path, "checkpoint")
 
     def stop_here(step: int, eval_due: bool = False) -> Stopped:
         checkpoint(step, eval_due)
@@ -146,12 +165,24 @@ def train(cfg: DictConfig, run, stop, prune=None) -> float:
         options = reset_options(task, cfg.env.id, cfg.curriculum.perturbation_intervals)
         return env.reset(seed=task.seed, options=options)[0], task
 
+    def filmed(step: int) -> bool:
+        """Every ``video_every``-th evaluation is filmed, and the last."""
+        evaluation = -(-step // budget.eval_every)  # 1, 2, ... (the last may come early)
+        return budget.video_every > 0 and (evaluation % budget.video_every == 0 or step == budget.total_steps)
+
     def evaluate_at(step: int) -> dict | None:
         """Logs the evaluation of ``step`` (and, at the end, the diagnostics); None if it was stopped."""
+        from platform.report.video import EpisodeVideo
+
         trace = [] if step == budget.total_steps else None
-        metrics = evaluate(agent, eval_env, budget.eval_episodes, cfg.env.eval_seed, trace, stop)
+        video = EpisodeVideo(cfg.env.max_episode_steps) if filmed(step) else None
+        metrics = evaluate(agent, eval_env, budget.eval_episodes, cfg.env.eval_seed, trace, stop, video)
         if metrics is None:
             return None
+        if video is not None:
+            with tempfile.TemporaryDirectory() as tmp:
+                run.log_file(video.write(Path(tmp) / f"eval_{step:08d}.mp4"), "videos")
+            metrics["perf/video_s"] = video.seconds  # rendering, drawing and encoding
         if trace:
             from platform.report.attention import plot_attention
 

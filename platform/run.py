@@ -84,15 +84,26 @@ def main(cfg: DictConfig) -> float:
     }
     trial = sweep.TrialReporter(cfg.trial, hydra_cfg.sweeper.pruner) if cfg.trial.number is not None else None
     run_name = f"{cfg.method.name}-{cfg.env.name}-{cfg.ablation.name}-s{cfg.seed}"
+    parent = cfg.trial.parent_run
     if trial is not None:  # a study's trial: a child of the study's run
-        tags |= {"mlflow.parentRunId": cfg.trial.parent_run, "study": cfg.trial.study, "trial": cfg.trial.number}
+        tags |= {"study": cfg.trial.study, "trial": cfg.trial.number}
         run_name += f"-trial{cfg.trial.number}"
+    elif cfg.tracking.multirun_key:  # a multirun's job: a child of the run the preflight opened for it
+        parent = tracking.multirun_parent(cfg.tracking.uri, cfg.tracking.experiment, cfg.tracking.multirun_key,
+                                          hydra_sweep_dir=hydra_cfg.sweep.dir)
+    if parent:
+        tags["mlflow.parentRunId"] = parent
+    tags["mlflow.note.content"] = (
+        f"{cfg.method.name} on {cfg.env.id}, ablation {cfg.ablation.name}, budget {cfg.budget.name} "
+        f"({cfg.budget.total_steps} steps), seed {cfg.seed}, commit {commit[:10]}{'-dirty' * commit.endswith('-dirty')}"
+        + (f"; part of [its parent run](#/runs/{parent})" if parent else ""))
     run = tracking.Run(cfg.tracking.uri, cfg.tracking.experiment, run_name, tags,
                        params=tracking.flatten(resolved), key=key, resume=cfg.resume == "auto",
                        flush_every_s=cfg.tracking.flush_every_s)
     if run.finished:
         log.info("run %s (key %s) already finished; skipped (resume=never starts a new one)", run.run_id, key)
         return float(run.client.get_run(run.run_id).data.metrics.get(cfg.trial.objective, float("nan")))
+    run.log_system_metrics(cfg.tracking.system_metrics_every_s)
     if not run.reopened:
         run.log_text(OmegaConf.to_yaml(resolved), "config.yaml")
         run.log_text("\n".join(task_overrides) + "\n", "overrides.txt")
@@ -126,5 +137,17 @@ def main(cfg: DictConfig) -> float:
 
 
 if __name__ == "__main__":
-    sys.argv = sys.argv[:1] + cli.run_preflight_or_exit(sys.argv[1:])
-    main()
+    argv, parents = cli.run_preflight_or_exit(sys.argv[1:])
+    sys.argv = sys.argv[:1] + argv
+    status = "FAILED"
+    try:
+        main()
+        status = "FINISHED"
+    except SystemExit as exit_:  # how Hydra ends a multirun: 0 when every job finished
+        status = "FINISHED" if exit_.code in (0, None) else "FAILED"
+        raise
+    except KeyboardInterrupt:
+        status = "KILLED"
+        raise
+    finally:
+        tracking.finish_parents(parents, status)

@@ -174,6 +174,7 @@ class Budget(Group):
     total_steps: PositiveInt
     eval_every: PositiveInt
     eval_episodes: PositiveInt
+    video_every: NonNegativeInt
     method_overrides: dict[str, dict]
     curriculum_overrides: dict
 
@@ -199,6 +200,9 @@ class Tracking(Group):
     uri: str | None
     experiment: Annotated[str, Field(min_length=1)]
     flush_every_s: NonNegative
+    log_checkpoints: bool
+    system_metrics_every_s: NonNegative
+    multirun_key: str | None
 
 
 class Demos(Group):

@@ -75,7 +75,7 @@ def _with_seed(overrides: list[str], seed: str) -> list[str]:
 def experiment_cells(client, experiment) -> list[Cell]:
     """The newest run of each (method / ablation, seed) in the experiment; holes in that grid are missing."""
     newest = {}
-    for run in tracking.all_runs(client, experiment.experiment_id):  # newest first
+    for run in tracking.all_runs(client, experiment.experiment_id, tracking.JOB_RUNS):  # newest first
         tags = run.data.tags
         if "method" in tags and "seed" in tags:
             newest.setdefault((_row(tags), tags["seed"]), run)
@@ -112,7 +112,7 @@ def sweep_cells(sweep_dir: Path, uri: str | None) -> list[Cell]:
             client = tracking.open_client(where[0])
             found = client.get_experiment_by_name(where[1])
             newest = {}
-            for run in tracking.all_runs(client, found.experiment_id) if found else []:
+            for run in tracking.all_runs(client, found.experiment_id, tracking.JOB_RUNS) if found else []:
                 newest.setdefault(tuple(sorted(run.data.tags.get("overrides", "").split())), run)
             runs_by_experiment[where] = newest
         run = runs_by_experiment[where].get(tuple(sorted(job)))

@@ -33,6 +33,9 @@ NOT_IDENTITY = ("tracking", "checkpoint.path", "checkpoint.every", "resume", "la
                 "trial")
 
 
+JOB_RUNS = "tags.run_key != ''"  # a filter for the runs of jobs: not a multirun's or a study's parent
+
+
 class TrackingUnavailable(Exception):
     """The tracking store cannot be reached; the message says how to fix it."""
 
@@ -176,7 +179,7 @@ def find_runs(uri: str, experiment: str) -> dict[str, list]:
     client = open_client(resolve_uri(uri))
     found = client.get_experiment_by_name(experiment)
     by_key = {}
-    for run in all_runs(client, found.experiment_id, "tags.run_key != ''") if found else []:
+    for run in all_runs(client, found.experiment_id, JOB_RUNS) if found else []:
         by_key.setdefault(run.data.tags["run_key"], []).append(run)
     return by_key
 
@@ -184,6 +187,72 @@ def find_runs(uri: str, experiment: str) -> dict[str, list]:
 def resumable(runs: list):
     """The run a job with these runs' key continues: the newest one (None if there is none)."""
     return runs[0] if runs else None
+
+
+def multirun_key(argv: list[str], commit: str) -> str:
+    """A multirun's identity: its command line (after the preflight) and the code's commit. The
+    same command run again (to resume it) finds its parent run again."""
+    text = json.dumps({"argv": sorted(argv), "commit": commit})
+    return hashlib.sha1(text.encode()).hexdigest()[:16]
+
+
+PARENT_TAGS = {"method": "method.name", "env": "env.name", "ablation": "ablation.name", "seed": "seed",
+               "budget": "budget.name"}  # a parent's tag: its jobs' values, comma-separated
+
+
+def _values(configs: list, field: str) -> str:
+    from omegaconf import OmegaConf
+
+    return ",".join(sorted({str(OmegaConf.select(c, field)) for c in configs}))
+
+
+def find_parent(client, experiment_id: str, key: str):
+    found = client.search_runs([experiment_id], f"tags.multirun_key = '{key}'", max_results=1)
+    return found[0] if found else None
+
+
+def open_multirun_parents(configs: list, key: str, command: str, commit: str) -> list[tuple[str, str]]:
+    """A parent run per (store, experiment) the jobs log to, created before they start (so parallel
+    jobs never race to create it) or reopened when the same command runs again: (uri, run id)."""
+    groups = {}
+    for cfg in configs:
+        groups.setdefault((resolve_uri(cfg.tracking.uri), cfg.tracking.experiment), []).append(cfg)
+    parents = []
+    for (uri, name), jobs in groups.items():
+        client = open_client(uri)
+        experiment = experiment_id(client, name, uri)
+        previous = find_parent(client, experiment, key)
+        tags = {"multirun_key": key, "overrides": command, "jobs": len(jobs), "git_commit": commit,
+                **{tag: _values(jobs, field) for tag, field in PARENT_TAGS.items()},
+                "mlflow.note.content": f"Multirun of {len(jobs)} jobs: `{command}`. Each job is a child run; "
+                                       "its hydra_output_dir tag is where its log and checkpoint are."}
+        if previous is None:
+            swept = " ".join(o for o in command.split() if "," in o)  # what varies between the children
+            run_name = f"{tags['method']}-{tags['env']} multirun {swept}"[:250]
+            run_id = _retrying(client.create_run, experiment, run_name=run_name,
+                               tags={k: str(v) for k, v in tags.items()}).info.run_id
+        else:
+            run_id = previous.info.run_id
+            _retrying(client.update_run, run_id, status="RUNNING")
+        parents.append((uri, run_id))
+    return parents
+
+
+def multirun_parent(uri: str | None, experiment: str, key: str, hydra_sweep_dir: str) -> str | None:
+    """The run id of the parent the preflight opened for this job's multirun (None if it is gone);
+    every job records the sweep's directory on it (one value: the same for all)."""
+    uri = resolve_uri(uri)
+    client = open_client(uri)
+    parent = find_parent(client, experiment_id(client, experiment, uri), key)
+    if parent is None:
+        return None
+    _retrying(client.set_tag, parent.info.run_id, "hydra_sweep_dir", hydra_sweep_dir)
+    return parent.info.run_id
+
+
+def finish_parents(parents: list[tuple[str, str]], status: str) -> None:
+    for uri, run_id in parents:
+        _retrying(open_client(uri).set_terminated, run_id, status=status)
 
 
 class Run:
@@ -216,6 +285,7 @@ class Run:
                 _retrying(self.client.update_run, self.run_id, status="RUNNING")
                 self._logged_up_to = self._last_steps(previous.data.metrics)
         self.flush_every_s = flush_every_s
+        self._system_metrics = None
         self._pending = []
         self._last_flush = time.monotonic()
 
@@ -271,10 +341,23 @@ class Run:
     def log_file(self, path: str | os.PathLike, artifact_path: str | None = None) -> None:
         self.client.log_artifact(self.run_id, str(path), artifact_path)
 
+    def log_system_metrics(self, every_s: float) -> None:
+        """CPU, memory, disk, network (and GPU) as ``system/*`` metrics every ``every_s`` seconds,
+        from MLflow's own monitor thread, until ``finish``; 0: off."""
+        if every_s <= 0:
+            return
+        from mlflow.system_metrics.system_metrics_monitor import SystemMetricsMonitor
+
+        self._system_metrics = SystemMetricsMonitor(self.run_id, sampling_interval=every_s,
+                                                    resume_logging=self.reopened, tracking_uri=self.uri)
+        self._system_metrics.start()
+
     def finish(self, status: str = "FINISHED", error: str | None = None) -> None:
         """Sends what is buffered, then closes the run; buffered metrics survive a failed job.
         ``error``: a failed job's one-line reason, shown by ``platform.status``."""
         try:
+            if self._system_metrics is not None:
+                self._system_metrics.finish()
             self.flush()
             if error:
                 self.set_tag("error", error)

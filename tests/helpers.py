@@ -32,20 +32,26 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+def port_open(port: int) -> bool:
+    import socket
+
+    with socket.socket() as s:
+        return s.connect_ex(("127.0.0.1", port)) == 0
+
+
 @contextlib.contextmanager
 def mlflow_server(tmp: Path):
-    """A real MLflow tracking server on loopback over a sqlite backend; yields its URI."""
+    """``make server`` (a real MLflow tracking server on loopback, sqlite backend, artifacts served)
+    on a free port with its store in ``tmp``; yields its URI. Stopped, port closed, on exit."""
     import os
+    import signal
     import time
     import urllib.request
 
     port = free_port()
-    env = os.environ | {"MLFLOW_SERVER_ENABLE_JOB_EXECUTION": "false"}
-    server = subprocess.Popen(
-        [str(Path(sys.executable).parent / "mlflow"), "server", "--host", "127.0.0.1", "--port", str(port),
-         "--workers", "1", "--backend-store-uri", f"sqlite:///{tmp / 'server.db'}",
-         "--artifacts-destination", str(tmp / "server-artifacts")],
-        cwd=tmp, env=env, stdout=open(tmp / "server.log", "w"), stderr=subprocess.STDOUT)
+    server = subprocess.Popen(["make", "--no-print-directory", "server", f"PORT={port}", f"SERVER_STORE={tmp}"],
+                              cwd=ROOT, stdout=open(tmp / "server.log", "w"), stderr=subprocess.STDOUT,
+                              start_new_session=True)  # its own process group: make, mlflow and its workers
     uri = f"http://127.0.0.1:{port}"
     try:
         deadline = time.monotonic() + 90
@@ -58,5 +64,11 @@ def mlflow_server(tmp: Path):
                 time.sleep(0.5)
         yield uri
     finally:
-        server.terminate()
-        server.wait(timeout=30)
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(server.pid, signal.SIGTERM)
+        deadline = time.monotonic() + 30  # make, then mlflow's workers, which may outlive it a moment
+        while (server.poll() is None or port_open(port)) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        with contextlib.suppress(ProcessLookupError):  # whatever of the group is left
+            os.killpg(server.pid, signal.SIGKILL)
+        server.wait()

@@ -7,6 +7,7 @@ from mlflow.tracking import MlflowClient
 from omegaconf import OmegaConf
 
 from agents import make_agent
+from platform.tracking import JOB_RUNS  # the jobs' runs, not a multirun's parent
 from tests.helpers import run_platform, sqlite_uri, start_platform
 
 WINDOW = 6
@@ -92,7 +93,7 @@ def test_haptics_decide_the_toy_task(tmp_path):
         assert job.wait(timeout=1200) == 0, (tmp_path / f"{ablation}.log").read_text()[-3000:]
     client = MlflowClient(uri)
     runs = {r.data.tags["ablation"]: r for r in client.search_runs(
-        [client.get_experiment_by_name("point_mass_haptic").experiment_id])}
+        [client.get_experiment_by_name("point_mass_haptic").experiment_id], JOB_RUNS)}
     final = {a: client.get_metric_history(r.info.run_id, "eval/return")[-1].value for a, r in runs.items()}
     assert final["none"] > 3 * final["haptic"] + 3, final
     assert int(runs["none"].data.tags["parameters"]) > int(runs["haptic"].data.tags["parameters"])
@@ -111,7 +112,7 @@ def test_ablation_multirun_logs_every_job(tmp_path):
                           f"hydra.sweep.dir={tmp_path / 'multirun'}", timeout=1500)
     assert result.returncode == 0, result.stderr[-3000:]
     client = MlflowClient(uri)
-    runs = client.search_runs([client.get_experiment_by_name("point_mass_haptic").experiment_id])
+    runs = client.search_runs([client.get_experiment_by_name("point_mass_haptic").experiment_id], JOB_RUNS)
     assert all(r.info.status == "FINISHED" and r.data.tags["method"] == "cgthwm" for r in runs)
     assert sorted(r.data.tags["ablation"] for r in runs) == sorted(
         ["haptic", "window_1", "window_2", "window_4", "window_6", "window_10"])

@@ -8,6 +8,7 @@ from omegaconf import OmegaConf
 
 from agents.common.buffer import ReplayBuffer, StagedReplay, mixture_counts
 from platform.curriculum import BUCKETS, Curriculum, HardCasePool, Task, reset_options
+from platform.tracking import JOB_RUNS  # the jobs' runs, not a multirun's parent
 from tests.helpers import run_platform, sqlite_uri
 
 EPISODE = 100  # env steps per episode in these streams
@@ -333,7 +334,7 @@ def test_cgthwm_on_complex_peg_hole_promotes_through_every_stage_and_logs_it(tmp
     assert result.returncode == 0, result.stderr[-3000:]
     client = MlflowClient(uri)
     runs = {r.data.tags["ablation"]: r for r in client.search_runs(
-        [client.get_experiment_by_name("complex_peg_hole").experiment_id])}
+        [client.get_experiment_by_name("complex_peg_hole").experiment_id], JOB_RUNS)}
     assert set(runs) == {"none", "curriculum"} and all(r.info.status == "FINISHED" for r in runs.values())
 
     def history(run, key):

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from mlflow.tracking import MlflowClient
 
+from platform.tracking import JOB_RUNS  # the jobs' runs, not a multirun's parent
 from tests.helpers import ROOT, run_platform, sqlite_uri
 
 pytestmark = pytest.mark.integration
@@ -53,7 +54,7 @@ def test_modem_and_demo3_run_from_the_demos_and_log_to_mlflow(peg_demos, tmp_pat
                           "hydra/launcher=parallel")
     assert result.returncode == 0, result.stderr[-3000:]
     client = MlflowClient(uri)
-    runs = client.search_runs([client.get_experiment_by_name("peg_insertion_side").experiment_id])
+    runs = client.search_runs([client.get_experiment_by_name("peg_insertion_side").experiment_id], JOB_RUNS)
     assert sorted(r.data.tags["method"] for r in runs) == ["demo3", "modem"]
     for run in runs:
         assert run.info.status == "FINISHED"

@@ -4,6 +4,7 @@ import pytest
 
 from platform.cli import compose
 from platform.tasks import make_env
+from platform.tracking import JOB_RUNS  # the jobs' runs, not a multirun's parent
 
 SMALL = "env.task_kwargs.dataset_size=300"
 
@@ -121,7 +122,7 @@ def test_the_world_model_and_sac_train_on_the_tier_with_the_curriculum_and_per_t
                           f"hydra.sweep.dir={tmp_path / 'multirun'}", timeout=900)
     assert result.returncode == 0, result.stderr[-3000:]
     client = MlflowClient(uri)
-    runs = client.search_runs([client.get_experiment_by_name("insertion").experiment_id])
+    runs = client.search_runs([client.get_experiment_by_name("insertion").experiment_id], JOB_RUNS)
     assert sorted(r.data.tags["method"] for r in runs) == ["cgthwm", "sac"]
     assert all(r.info.status == "FINISHED" for r in runs)
     for run in runs:

@@ -5,6 +5,7 @@ import pytest
 from mlflow.tracking import MlflowClient
 
 from platform import launch
+from platform.tracking import JOB_RUNS  # the jobs' runs, not a multirun's parent
 from tests.helpers import run_platform, sqlite_uri
 
 pytestmark = pytest.mark.integration
@@ -28,7 +29,7 @@ def test_a_four_job_sweep_runs_two_at_a_time_in_their_own_processes(tmp_path):
                           f"tracking.uri={uri}", f"hydra.sweep.dir={sweep}")
     assert result.returncode == 0, result.stderr[-3000:]
     client = MlflowClient(uri)
-    runs = client.search_runs([client.get_experiment_by_name("peg_insertion_side").experiment_id])
+    runs = client.search_runs([client.get_experiment_by_name("peg_insertion_side").experiment_id], JOB_RUNS)
     assert sorted((r.data.tags["method"], r.data.tags["seed"]) for r in runs) == [
         ("ppo", "0"), ("ppo", "1"), ("sac", "0"), ("sac", "1")]
     assert all(r.info.status == "FINISHED" and r.data.tags["launcher"] == "parallel" for r in runs)

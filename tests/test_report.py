@@ -13,6 +13,7 @@ from scipy import stats as scipy_stats
 
 from platform.bench.report import log_run
 from platform.report import build, data, stats
+from platform.tracking import JOB_RUNS  # the jobs' runs, not a multirun's parent
 from tests.helpers import ROOT, mlflow_server, run_platform, sqlite_uri
 
 STEPS = np.arange(100, 1001, 100)
@@ -234,7 +235,7 @@ def test_an_experiment_launches_its_matrix_and_make_figures_draws_it(tmp_path):
                           "seed=0", "env=point_mass_haptic",
                           "hydra/launcher=parallel", f"tracking.uri={uri}", f"hydra.sweep.dir={tmp_path / 'multirun'}")
     assert result.returncode == 0, result.stderr[-3000:]
-    runs = MlflowClient(uri).search_runs([MlflowClient(uri).get_experiment_by_name("fig6_ablations").experiment_id])
+    runs = MlflowClient(uri).search_runs([MlflowClient(uri).get_experiment_by_name("fig6_ablations").experiment_id], JOB_RUNS)
     assert sorted(r.data.tags["ablation"] for r in runs) == sorted(FIG6_ROWS)
     assert {r.data.tags["experiment"] for r in runs} == {"fig6_ablations"}
     out = tmp_path / "figures"

@@ -8,6 +8,7 @@ from mlflow.tracking import MlflowClient
 from omegaconf import OmegaConf
 
 from platform.tracking import flatten
+from platform.tracking import JOB_RUNS  # the jobs' runs, not a multirun's parent
 from tests.helpers import run_platform, sqlite_uri
 
 pytestmark = pytest.mark.integration
@@ -17,7 +18,7 @@ TIMING = ("perf/",)  # wall-clock measurements, the only metrics allowed to diff
 def _histories(uri: str) -> dict[str, dict[str, list]]:
     client = MlflowClient(uri)
     out = {}
-    for run in client.search_runs([e.experiment_id for e in client.search_experiments()]):
+    for run in client.search_runs([e.experiment_id for e in client.search_experiments()], JOB_RUNS):
         out[run.data.tags["method"]] = {
             key: [(m.step, m.value) for m in sorted(client.get_metric_history(run.info.run_id, key),
                                                     key=lambda m: (m.step, m.timestamp))]
@@ -50,7 +51,7 @@ def test_the_saved_config_is_the_effective_one_and_matches_the_params(tmp_path):
     saved = OmegaConf.load(out / ".hydra" / "config.yaml")
     assert saved.method.haptic_dim == 32 and saved.method.model_size == 1   # the smoke budget, applied
     assert saved.method.latent_dim == 128 and saved.method.discount == 0.95  # derived values, filled in
-    run = MlflowClient(uri).search_runs([MlflowClient(uri).get_experiment_by_name("peg_insertion_side").experiment_id])[0]
+    run = MlflowClient(uri).search_runs([MlflowClient(uri).get_experiment_by_name("peg_insertion_side").experiment_id], JOB_RUNS)[0]
     params = run.data.params
     for key, value in flatten(OmegaConf.to_container(saved)).items():
         assert params[key] == str(value), key
@@ -64,7 +65,7 @@ def test_a_crash_mid_run_keeps_the_logged_metrics_and_writes_the_traceback_to_th
                           "checkpoint.path=/proc/no_such_dir/checkpoint.pt", timeout=600)
     assert result.returncode != 0
     client = MlflowClient(uri)
-    run = client.search_runs([client.get_experiment_by_name("peg_insertion_side").experiment_id])[0]
+    run = client.search_runs([client.get_experiment_by_name("peg_insertion_side").experiment_id], JOB_RUNS)[0]
     assert run.info.status == "FAILED"
     error = run.data.tags["error"]
     assert "\n" not in error and error.startswith(("FileNotFoundError", "PermissionError", "OSError")), error

@@ -7,6 +7,7 @@ import time
 import pytest
 
 from platform import tracking
+from platform.tracking import JOB_RUNS  # the jobs' runs, not a multirun's parent
 from tests.helpers import ROOT, sqlite_uri, start_platform
 
 pytestmark = pytest.mark.integration
@@ -31,7 +32,7 @@ def _status(sweep, uri) -> str:
 
 def _runs(client):
     experiment = client.get_experiment_by_name("peg_insertion_side")
-    return client.search_runs([experiment.experiment_id]) if experiment else []
+    return client.search_runs([experiment.experiment_id], JOB_RUNS) if experiment else []
 
 
 def test_a_preempted_job_requeues_resumes_and_finishes_as_one_run(slurm, tmp_path):

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 from mlflow.tracking import MlflowClient
 
+from platform.tracking import JOB_RUNS  # the jobs' runs, not a multirun's parent
 from tests.helpers import ROOT, run_platform, sqlite_uri
 
 pytestmark = pytest.mark.integration
@@ -20,7 +21,7 @@ def smoke_multirun(tmp_path_factory):
     assert result.returncode == 0, result.stderr[-3000:]
     client = MlflowClient(uri)
     experiment = client.get_experiment_by_name("peg_insertion_side")
-    return tmp, uri, client, client.search_runs([experiment.experiment_id]), result
+    return tmp, uri, client, client.search_runs([experiment.experiment_id], JOB_RUNS), result
 
 
 def test_four_finished_runs_with_identity_tags(smoke_multirun):
@@ -33,6 +34,15 @@ def test_four_finished_runs_with_identity_tags(smoke_multirun):
     assert {r.data.tags["hydra_sweep_dir"] for r in runs} == {str(tmp / "multirun")}
     assert sorted(r.data.tags["hydra_job_num"] for r in runs) == ["0", "1", "2", "3"]
     assert {r.data.tags["env"] for r in runs} == {"peg_insertion_side"}
+
+
+def test_the_multirun_is_one_parent_run_of_its_four_jobs(smoke_multirun):
+    _, _, client, runs, _ = smoke_multirun
+    (parent,) = client.search_runs([runs[0].info.experiment_id], "tags.multirun_key != ''")
+    assert {r.data.tags["mlflow.parentRunId"] for r in runs} == {parent.info.run_id}
+    assert parent.info.status == "FINISHED" and parent.data.tags["jobs"] == "4"
+    assert (parent.data.tags["method"], parent.data.tags["seed"]) == ("ppo,sac", "0,1")
+    assert parent.info.run_name == "ppo,sac-peg_insertion_side multirun method=sac,ppo seed=0,1"
 
 
 def test_params_are_the_resolved_config_with_budget_overrides(smoke_multirun):

@@ -5,6 +5,7 @@ import sys
 import pytest
 from mlflow.tracking import MlflowClient
 
+from platform.tracking import JOB_RUNS  # the jobs' runs, not a multirun's parent
 from tests.helpers import ROOT, mlflow_server, sqlite_uri
 
 pytestmark = pytest.mark.integration
@@ -33,7 +34,7 @@ def _log_concurrently(uri: str) -> None:
 
 def _assert_every_point_arrived(uri: str) -> None:
     client = MlflowClient(uri)
-    runs = client.search_runs([client.get_experiment_by_name("concurrency").experiment_id])
+    runs = client.search_runs([client.get_experiment_by_name("concurrency").experiment_id], JOB_RUNS)
     assert sorted(r.data.tags["job"] for r in runs) == [str(j) for j in range(JOBS)]
     for run in runs:
         job = int(run.data.tags["job"])

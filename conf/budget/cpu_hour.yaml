@@ -5,6 +5,7 @@ name: cpu_hour
 total_steps: 10000
 eval_every: 2000
 eval_episodes: 5
+video_every: 1             # every evaluation is filmed (its first episode; ~0.2 s a frame on lavapipe)
 method_overrides:
   sac: {learning_starts: 1000}
   ppo: {n_steps: 1000, batch_size: 250}

@@ -6,6 +6,7 @@ name: cpu_tier
 total_steps: 10000
 eval_every: 2000
 eval_episodes: 4           # per tier: 12 evaluation episodes of 60 steps
+video_every: 1             # every evaluation is filmed (its first episode; ~0.2 s a frame on lavapipe)
 method_overrides:
   sac: {learning_starts: 1000}
   ppo: {n_steps: 1200, batch_size: 60}  # 20 episodes a rollout, 20 minibatches of one episode

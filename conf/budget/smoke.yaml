@@ -3,6 +3,7 @@ name: smoke
 total_steps: 300           # env interaction steps of training
 eval_every: 150            # env steps between evaluations (and one at the end)
 eval_episodes: 1           # evaluation episodes, seeds env.eval_seed + 0..n-1
+video_every: 0             # off: CI jobs; budget.video_every=1 films every evaluation
 method_overrides:          # per-method values that must shrink with the budget (CG-THWM also gets TD-MPC2's)
   sac: {learning_starts: 100, batch_size: 64}
   ppo: {n_steps: 100, batch_size: 50, n_epochs: 2}

@@ -4,10 +4,12 @@ name: toy
 total_steps: 2500
 eval_every: 1250
 eval_episodes: 10
+video_every: 0             # off: the learning tests read metrics only
 method_overrides:
   tdmpc2: {model_size: 1, enc_dim: 64, mlp_dim: 128, latent_dim: 64, num_q: 2, seed_steps: 500,
            iterations: 4, num_samples: 128, num_elites: 16, num_pi_trajs: 6, batch_size: 64}
   cgthwm: {haptic_dim: 32}   # and TD-MPC2's values above
+  demo3: {handover_steps: 2000}   # the clone hands over within the budget (DEMO³: 30k of ManiSkill's 1M+)
   tdmpc: {latent_dim: 32, mlp_dim: 128, enc_dim: 64, seed_steps: 500, horizon_schedule_steps: 1000,
           std_schedule: [0.5, 0.05, 2000], iterations: 4, num_samples: 128, num_elites: 16, batch_size: 64}
   sac: {learning_starts: 500}

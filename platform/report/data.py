@@ -135,7 +135,7 @@ def run_table(client, mlflow_experiment: str) -> pd.DataFrame:
 
     found = client.get_experiment_by_name(mlflow_experiment)
     rows = []
-    for run in tracking.all_runs(client, found.experiment_id, "tags.method != ''") if found else []:
+    for run in tracking.all_runs(client, found.experiment_id, tracking.JOB_RUNS) if found else []:
         tags, params = run.data.tags, run.data.params
         rows.append({"run_id": run.info.run_id, "status": run.info.status, "start_time": run.info.start_time,
                      "method": tags.get("method"), "ablation": tags.get("ablation", "none"),

@@ -7,8 +7,9 @@ from platform.tasks.maniskill import make_vector_env
 TOY_ENVS = ("PointMass-v0", "PointMassHaptic-v0")  # built in; every other id is a ManiSkill task
 
 
-def make_env(env_cfg):
-    """One env in the dict interface: a ManiSkill task, or a built-in point mass."""
+def make_env(env_cfg, render: bool = False):
+    """One env in the dict interface: a ManiSkill task, or a built-in point mass. ``render``: its
+    ``render()`` gives rgb_array frames (the point mass always does)."""
     if env_cfg.id in TOY_ENVS:
         from platform.tasks.point_mass import PointMass
 
@@ -19,7 +20,7 @@ def make_env(env_cfg):
         return PointMass(env_cfg.max_episode_steps, hidden_goal=True, haptics_window=window, reward_mode=reward_mode)
     from platform.tasks.maniskill import make_env as make_maniskill_env
 
-    return make_maniskill_env(env_cfg)
+    return make_maniskill_env(env_cfg, render)
 
 
 __all__ = ["TOY_ENVS", "make_env", "make_vector_env"]

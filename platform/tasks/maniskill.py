@@ -18,6 +18,7 @@ import torch
 from platform.tasks.haptics import HapticStream
 
 _GC_FROZEN = False
+RENDER_SIZE = 256  # pixels, square: evaluation videos
 
 
 def _freeze_imported_objects() -> None:
@@ -57,7 +58,7 @@ def maniskill_kwargs(env_cfg) -> tuple[str, dict]:
                         **task_kwargs)
 
 
-def _make_maniskill(env_cfg, num_envs: int):
+def _make_maniskill(env_cfg, num_envs: int, render: bool = False):
     import mani_skill.envs  # noqa: F401  (registers the ManiSkill tasks)
 
     import platform.tasks.complex_peg_hole.env  # noqa: F401  (registers ComplexPegHole-v1)
@@ -65,6 +66,9 @@ def _make_maniskill(env_cfg, num_envs: int):
 
     _freeze_imported_objects()
     env_id, kwargs = maniskill_kwargs(env_cfg)
+    if render:  # the task's own viewing camera, small: evaluation videos stay a few hundred kB
+        kwargs |= dict(render_mode="rgb_array",
+                       human_render_camera_configs=dict(width=RENDER_SIZE, height=RENDER_SIZE))
     return gym.make(env_id, num_envs=num_envs, **kwargs)
 
 
@@ -140,13 +144,14 @@ class BatchedTaskObservation(_ObservationInterface, gym.vector.VectorWrapper):
         self._attach(env_cfg)
 
 
-def make_env(env_cfg) -> gym.Env:
-    """One CPU-simulated env with numpy observations in the dict interface."""
+def make_env(env_cfg, render: bool = False) -> gym.Env:
+    """One CPU-simulated env with numpy observations in the dict interface; ``render``: its
+    ``render()`` gives RENDER_SIZE-square rgb_array frames."""
     from mani_skill.utils.wrappers.gymnasium import CPUGymWrapper
 
     # Fixed-length episodes (the paper's 100 steps): success does not end an episode, so
     # success_once and success_at_end are both meaningful and time limits are truncations.
-    env = CPUGymWrapper(_make_maniskill(env_cfg, num_envs=1), ignore_terminations=True)
+    env = CPUGymWrapper(_make_maniskill(env_cfg, num_envs=1, render=render), ignore_terminations=True)
     return TaskObservation(env, env_cfg)
 
 

@@ -20,6 +20,7 @@ class PointMass(gym.Env):
     """State: position, velocity, goal (6) or, hidden, position and velocity (4). Action: a force in
     [-1, 1]^2. Reward: 1 - tanh(4 d), or with ``reward_mode="sparse"`` 1 at the goal, else 0. Stages (info["stage"]): 1 within NEAR_RADIUS, 2 at the goal."""
     tiers: dict[str, float] = {}  # no object tiers (see TaskObservation.tiers)
+    render_mode = "rgb_array"
 
     def __init__(self, max_episode_steps: int = 50, hidden_goal: bool = False, haptics_window: int | None = None,
                  reward_mode: str = "dense"):
@@ -61,6 +62,19 @@ class PointMass(gym.Env):
         reward = float(distance < GOAL_RADIUS) if self.sparse else 1.0 - np.tanh(4.0 * distance)
         info = {"success": distance < GOAL_RADIUS, "stage": 2 if distance < GOAL_RADIUS else int(distance < NEAR_RADIUS)}
         return self._obs(), reward, False, self.t >= self.max_episode_steps, info
+
+    def render(self, size: int = 256) -> np.ndarray:
+        """A top view (size x size x 3, uint8): the goal's radius in green, the near zone's outline
+        and the point in white, on the [-1.5, 1.5]^2 arena."""
+        import cv2
+
+        image = np.full((size, size, 3), 30, np.uint8)
+        scale = size / 3.0
+        pixel = lambda p: (int((p[0] + 1.5) * scale), int((1.5 - p[1]) * scale))  # noqa: E731  (y up)
+        cv2.circle(image, pixel(self.goal), max(1, int(NEAR_RADIUS * scale)), (60, 120, 60), 1, cv2.LINE_AA)
+        cv2.circle(image, pixel(self.goal), max(2, int(GOAL_RADIUS * scale)), (80, 220, 80), -1, cv2.LINE_AA)
+        cv2.circle(image, pixel(self.position), 5, (255, 255, 255), -1, cv2.LINE_AA)
+        return image
 
 
 class PointMassExpert:
