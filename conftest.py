@@ -20,3 +20,14 @@ def pytest_configure(config):
         import torch
 
         torch.set_num_threads(1)
+
+
+# The modules that take longest (minutes of real runs), longest first: `make test`'s two workers take
+# whole files in collection order, and a long file collected last would run alone at the end.
+LONGEST_FIRST = ("test_learning.py", "test_cgthwm.py", "test_slurm.py", "test_curriculum.py", "test_report.py",
+                 "test_sweep.py", "test_ui.py", "test_reproducible.py", "test_schema.py", "test_demos_maniskill.py")
+
+
+def pytest_collection_modifyitems(config, items):
+    rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: each file's own order kept

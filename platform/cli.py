@@ -383,15 +383,17 @@ def run_preflight_or_exit(argv: list[str]) -> tuple[list[str], list[tuple[str, s
     """The checked argv, and the MLflow parent runs (uri, run id) opened for a multirun of it: one
     per experiment its jobs log to, found by ``tracking.multirun_key``, which every job is given."""
     from platform import tracking
+    from platform.launch import outside_design
 
     try:
         argv, configs = _preflight(argv)
-        if len(configs) < 2:  # a single job stays top-level (a study's one job has a parent of its own)
+        runs = [cfg for cfg in configs if not outside_design(cfg)]  # the others end at once, without a run
+        if len(configs) < 2 or not runs:  # a single job stays top-level (a study's has a parent of its own)
             return argv, []
         commit = tracking.git_commit()
         key = tracking.multirun_key(argv, commit)
         command = " ".join(a for a in argv if not a.startswith("-"))
-        parents = tracking.open_multirun_parents(configs, key, command, commit)
+        parents = tracking.open_multirun_parents(runs, key, command, commit)
         return [*argv, f"tracking.multirun_key='{key}'"], parents
     except (UsageError, tracking.TrackingUnavailable) as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -12,7 +12,7 @@ from platform.tracking import JOB_RUNS  # the jobs' runs, not a multirun's paren
 from tests.helpers import run_platform, sqlite_uri
 
 pytestmark = pytest.mark.integration
-TIMING = ("perf/",)  # wall-clock measurements, the only metrics allowed to differ
+TIMING = ("perf/", "system/")  # wall-clock and machine measurements, the only metrics allowed to differ
 
 
 def _histories(uri: str) -> dict[str, dict[str, list]]:

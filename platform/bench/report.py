@@ -17,9 +17,13 @@ from platform.report.data import SUCCESS, TIERS
 
 
 def log_run(client, experiment_id: str, tags: dict, params: dict, curves: dict, status: str = "FINISHED") -> str:
-    """One run as the platform logs it: ``curves`` maps a metric to (steps, values)."""
+    """One job's run as the platform logs it: ``curves`` maps a metric to (steps, values). It gets a
+    ``run_key`` of its own, as every job's run has (a multirun's parent has none)."""
+    import uuid
+
     from mlflow.entities import Metric, Param, RunTag
 
+    tags = {"run_key": uuid.uuid4().hex[:16]} | tags
     run = client.create_run(experiment_id, tags={k: str(v) for k, v in tags.items()})
     now = int(time.time() * 1000)
     metrics = [Metric(key, float(v), now, int(s)) for key, (steps, values) in curves.items()
