@@ -27,6 +27,7 @@ from agents.common.demos import DemoError, read_meta
 # env id -> its scripted expert: a class built on the env, with reset() and act() -> action
 EXPERTS = {"PegInsertionSide-v1": "platform.tasks.expert:PegExpert",
            "ComplexPegHole-v1": "platform.tasks.expert:PegExpert",
+           "PushCube-v1": "platform.tasks.push_cube:PushCubeExpert",
            "PointMass-v0": "platform.tasks.point_mass:PointMassExpert",
            "PointMassHaptic-v0": "platform.tasks.point_mass:PointMassExpert"}
 MAX_ATTEMPTS_PER_DEMO = 5  # give up after count x this episodes: an expert that rarely succeeds

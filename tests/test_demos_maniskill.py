@@ -17,13 +17,33 @@ pytestmark = pytest.mark.integration
 COUNT = 2
 
 
-@pytest.fixture(scope="module")
-def peg_demos(tmp_path_factory):
-    path = tmp_path_factory.mktemp("peg_demos") / "peg_insertion_side.h5"
-    result = subprocess.run([sys.executable, "-m", "platform.demos", "record", "env=peg_insertion_side",
-                             f"count={COUNT}", f"out={path}"], cwd=ROOT, capture_output=True, text=True, timeout=600)
+def record_demos(env: str, folder) -> object:
+    path = folder / f"{env}.h5"
+    result = subprocess.run([sys.executable, "-m", "platform.demos", "record", f"env={env}", f"count={COUNT}",
+                             f"out={path}"], cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, result.stderr[-3000:]
     return path
+
+
+@pytest.fixture(scope="module")
+def peg_demos(tmp_path_factory):
+    return record_demos("peg_insertion_side", tmp_path_factory.mktemp("peg_demos"))
+
+
+@pytest.fixture(scope="module")
+def push_demos(tmp_path_factory):
+    return record_demos("push_cube", tmp_path_factory.mktemp("push_demos"))
+
+
+def replay_in_maniskill(path, registers: str) -> str:
+    """ManiSkill's own replay tool, open loop from each episode's reset seed, with this project's
+    env registered; its output."""
+    replay = (f"import {registers}, sys; from mani_skill.trajectory import replay_trajectory as r; "
+              "r.main(r.parse_args(sys.argv[1:]))")
+    result = subprocess.run([sys.executable, "-c", replay, "--traj-path", str(path)], cwd=ROOT,
+                            capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, result.stderr[-3000:]
+    return result.stdout + result.stderr
 
 
 def test_the_recorded_demos_replay_in_maniskill_to_the_same_success(peg_demos):
@@ -36,14 +56,19 @@ def test_the_recorded_demos_replay_in_maniskill_to_the_same_success(peg_demos):
             assert group["success"][-1] and group["stages"][-1] == 3
             assert len(group["env_states/actors/peg"]) == len(group["actions"]) + 1
             assert np.abs(group["obs/haptics"][:]).max() > 0  # the window was recorded, not zeros
-    # ManiSkill's tool, open loop from each episode's reset seed, with this project's envs registered
-    replay = ("import platform.tasks.peg_insertion, sys; from mani_skill.trajectory import replay_trajectory as r; "
-              "r.main(r.parse_args(sys.argv[1:]))")
-    result = subprocess.run([sys.executable, "-c", replay, "--traj-path", str(peg_demos)], cwd=ROOT,
-                            capture_output=True, text=True, timeout=600)
-    assert result.returncode == 0, result.stderr[-3000:]
-    assert re.search(rf"Replayed {COUNT} episodes, {COUNT}/{COUNT}=100.00%", result.stdout + result.stderr), \
-        (result.stdout + result.stderr)[-2000:]
+    output = replay_in_maniskill(peg_demos, "platform.tasks.peg_insertion")
+    assert re.search(rf"Replayed {COUNT} episodes, {COUNT}/{COUNT}=100.00%", output), output[-2000:]
+
+
+def test_the_push_cube_demos_pass_its_stages_and_replay_in_maniskill(push_demos):
+    meta = json.loads(push_demos.with_suffix(".json").read_text())
+    assert meta["env_info"]["env_id"] == "PushCubeStaged-v1" and meta["observation_shapes"] == {"state": [35]}
+    with h5py.File(push_demos) as f:
+        for episode in meta["episodes"]:
+            stages = list(f[f"traj_{episode['episode_id']}/stages"][:])
+            assert stages[0] == 0 and stages[-1] == 2 and 1 in stages[:stages.index(2)], stages
+    output = replay_in_maniskill(push_demos, "platform.tasks.push_cube")
+    assert re.search(rf"Replayed {COUNT} episodes, {COUNT}/{COUNT}=100.00%", output), output[-2000:]
 
 
 def test_modem_and_demo3_run_from_the_demos_and_log_to_mlflow(peg_demos, tmp_path):

@@ -56,3 +56,16 @@ def test_the_tracer_reads_mean_and_std_after_every_mppi_iteration():
     assert torch.equal(record[-1]["mean"], agent.planner.previous_mean["eval"])
     assert not torch.equal(record[0]["mean"], record[1]["mean"])
     assert (record[-1]["std"] >= agent.planner.cfg.min_std).all()
+
+
+def test_the_floor_records_every_matrix_product_of_a_forward_and_backward_pass():
+    from platform.bench.matmul_floor import flops, record, replay_ms
+
+    torch.manual_seed(0)
+    net = torch.nn.Sequential(torch.nn.Linear(16, 8), torch.nn.Linear(8, 4))
+    x = torch.randn(32, 16)  # no gradient: layer 1's input gradient is never computed
+    products = record(lambda: net(x).sum().backward())
+    # forward: 2 addmm; backward: both weight gradients and layer 2's input gradient
+    assert sorted(kind for kind, _ in products) == ["addmm", "addmm", "mm", "mm", "mm"]
+    assert flops(products) == 2 * (32 * 16 * 8 + 32 * 8 * 4 + 4 * 32 * 8 + 32 * 4 * 8 + 8 * 32 * 16)
+    assert replay_ms(products, repeats=3) > 0

@@ -1,6 +1,7 @@
 """Stage indicators in info (grasped, aligned, stage) on real ManiSkill3 physics."""
 import gymnasium as gym
 import numpy as np
+import pytest
 
 from platform.cli import compose
 
@@ -51,3 +52,34 @@ def test_the_raw_maniskill_task_is_unchanged():
     _, info = env.reset(seed=0)
     assert not {"grasped", "aligned", "stage"} & set(info)
     env.close()
+
+
+def test_push_cube_stages_mark_the_push_pose_then_success_and_leave_the_task_as_it_was():
+    """The expert's episodes pass through stage 1 (behind the cube) before 2 (success), exactly
+    when ManiSkill says success; observations and rewards are PushCube-v1's, step for step."""
+    import mani_skill.envs  # noqa: F401
+
+    from platform.tasks import make_env
+    from platform.tasks.push_cube import PushCubeExpert
+
+    env = make_env(compose(["env=push_cube"]).env)
+    raw = gym.make("PushCube-v1", obs_mode="state", control_mode="pd_ee_delta_pose", reward_mode="dense",
+                   sim_backend="physx_cpu", render_backend="cpu", max_episode_steps=50)
+    expert = PushCubeExpert(env)
+    for seed in (0, 1):
+        obs, info = env.reset(seed=seed)
+        raw_obs, _ = raw.reset(seed=seed)
+        expert.reset()
+        assert int(info["stage"]) == 0
+        stages, truncated = [], False
+        while not truncated:
+            action = expert.act()
+            obs, reward, _, truncated, info = env.step(action)
+            raw_obs, raw_reward, _, _, raw_info = raw.step(action)
+            np.testing.assert_allclose(obs["state"], raw_obs[0].numpy(), atol=1e-6)
+            assert float(reward) == pytest.approx(float(raw_reward[0]), abs=1e-6)
+            assert (int(info["stage"]) == 2) == bool(raw_info["success"][0])
+            stages.append(int(info["stage"]))
+        assert stages[-1] == 2 and 1 in stages[:stages.index(2)], stages
+    env.close()
+    raw.close()

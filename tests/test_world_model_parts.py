@@ -289,3 +289,28 @@ def test_the_seed_phase_ends_with_seed_steps_updates_at_once(name):
     _fill(agent, 1, episode=10, seed=2)
     agent.update()
     assert len(calls) == 31  # then one per step
+
+
+@pytest.mark.parametrize("name", ["tdmpc2", "tdmpc"])
+def test_the_planner_values_sequences_as_a_step_by_step_rollout_does(name):
+    """The planner rolls out the latents first and rewards every step in one call; the returns
+    must be those of the plain loop (reward, then next, step by step), on fixed inputs."""
+    from agents import make_agent
+
+    agent = make_agent(name, OBS, ACTIONS, method_params(name, model_size=1), seed=0)
+    model, planner = agent.model, agent.planner
+    generator = torch.Generator().manual_seed(0)
+    z = model.encode(torch.randn(32, 43, generator=generator))
+    actions = torch.rand(3, 32, 7, generator=generator) * 2 - 1
+    with torch.no_grad():
+        expected, latent, weight = 0.0, z, 1.0
+        for t in range(3):
+            expected = expected + weight * model.reward(latent, actions[t])
+            latent = model.next(latent, actions[t])
+            weight *= planner.discount
+        torch.manual_seed(1)  # the policy's sample at the horizon's end
+        expected = expected + weight * model.Q(latent, model.pi(latent)[0], planner.cfg.value_reduce)
+        torch.manual_seed(1)
+        value = planner.estimate_value(model, z, actions)
+    assert value.shape == (32, 1)
+    torch.testing.assert_close(value, expected, rtol=1e-6, atol=1e-6)

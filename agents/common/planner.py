@@ -45,11 +45,17 @@ class MPPI:
         return torch.randn(*shape, device=device, generator=self.generator)
 
     def estimate_value(self, model, z: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
-        """(N, L) latents, (H, N, A) action sequences -> (N, 1) discounted returns."""
+        """(N, L) latents, (H, N, A) action sequences -> (N, 1) discounted returns. The latents
+        are rolled out first, then every step's reward comes from one call on all of them."""
+        horizon = actions.shape[0]
+        zs = [z]
+        for t in range(horizon - 1):
+            zs.append(model.next(zs[-1], actions[t]))
+        rewards = model.reward(torch.stack(zs), actions)           # (H, N, 1)
+        z = model.next(zs[-1], actions[-1])
         value, weight = 0.0, 1.0
-        for t in range(actions.shape[0]):
-            value = value + weight * model.reward(z, actions[t])
-            z = model.next(z, actions[t])
+        for t in range(horizon):
+            value = value + weight * rewards[t]
             weight *= self.discount
         return value + weight * model.Q(z, model.pi(z)[0], self.cfg.value_reduce)
 

@@ -1,4 +1,5 @@
-# About an hour on a 2-core CPU: SAC and a small TD-MPC2 on PushCube-v1, side by side.
+# About an hour on a 2-core CPU: SAC and a small TD-MPC2 on PushCube-v1, side by side (MoDem and
+# DEMO³ build on TD-MPC2 and get its values).
 # TD-MPC2 plans with a smaller search than the paper's (128 samples x 4 iterations instead of
 # 512 x 6) and trains on batches of 128: at size 1 the paper's settings cost ~0.6 s a step here.
 name: cpu_hour
@@ -10,5 +11,6 @@ method_overrides:
   sac: {learning_starts: 1000}
   ppo: {n_steps: 1000, batch_size: 250}
   tdmpc2: {model_size: 1, iterations: 4, num_samples: 128, num_elites: 16, num_pi_trajs: 6, batch_size: 128}
+  demo3: {handover_steps: 5000}  # the clone hands over within the budget, as on budget=toy (DEMO³: 30k of ManiSkill's 1M+)
   tdmpc: {iterations: 4, num_samples: 128, num_elites: 16, batch_size: 128, seed_steps: 1000}
 curriculum_overrides: {}

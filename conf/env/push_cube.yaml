@@ -1,5 +1,6 @@
 # ManiSkill3 PushCube-v1: push a cube onto a goal region. Learns on CPU within an hour, which
-# makes it the learning benchmark of the world-model agents (README: "Learning on CPU").
+# makes it the learning benchmark of the world-model agents (README: "Learning on CPU"), and,
+# with its scripted expert and stages, of the demonstration methods (MoDem, DEMO³).
 defaults:
   - peg_insertion_side     # the same interface, rates and control mode
   - _self_
@@ -7,7 +8,7 @@ defaults:
 name: push_cube
 id: PushCube-v1
 max_episode_steps: 50      # ManiSkill's default for PushCube-v1
-num_stages: null           # no stage indicators in info: DEMO³ cannot run here
+num_stages: 2              # info["stage"]: 0, 1 behind the cube at the push pose, 2 in the goal (platform/tasks/push_cube.py)
 finger_coupling: tendon    # ManiSkill's Panda as shipped (the drives variant exists on the peg tasks only)
 haptics:
   enabled: false           # a push, not a contact-rich insertion: state only

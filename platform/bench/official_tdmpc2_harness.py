@@ -1,6 +1,6 @@
 """
 Harness for the OFFICIAL TD-MPC2 agent (nicklashansen/tdmpc2) on CPU, run unmodified by
-    PY official_tdmpc2_harness.py DIR                 speed  (python -m platform.bench.tdmpc2)
+    PY official_tdmpc2_harness.py DIR [SIZE]          speed at model size SIZE (default 5; python -m platform.bench.tdmpc2)
     PY official_tdmpc2_harness.py DIR parity IN OUT   parity (python -m platform.bench.parity)
 DIR: a checkout's tdmpc2/ folder; PY: a venv with torch 2.13.0 and tensordict 0.12.4. The project
 never imports the official code; ``platform.bench.parity`` imports only ``trace_after`` from here.
@@ -99,7 +99,7 @@ class Cfg(dict):
     def __setattr__(self, k, v):
         self[k] = v
 
-def make_cfg(MODEL_SIZE, dropout=0.01):
+def make_cfg(MODEL_SIZE, dropout=0.01, model_size=5):
     cfg = Cfg(
         # environment
         task="bench", obs="state", episodic=False,
@@ -125,6 +125,7 @@ def make_cfg(MODEL_SIZE, dropout=0.01):
     )
     # --- same derivations as official common/parser.py::parse_cfg ---
     cfg.bin_size = (cfg.vmax - cfg.vmin) / (cfg.num_bins - 1)
+    cfg.model_size = model_size
     for k, v in MODEL_SIZE[cfg.model_size].items():
         cfg[k] = v
     cfg.multitask = False
@@ -133,12 +134,12 @@ def make_cfg(MODEL_SIZE, dropout=0.01):
     return cfg
 
 
-def speed(source):
+def speed(source, model_size=5):
     torch.set_num_threads(2)
     torch.manual_seed(0)
     official_agent_mod, MODEL_SIZE = load_official(source)
     print("# loadavg at start (1/5/15 min): %.2f %.2f %.2f  (>~0.5 means another process competes for the 2 cores)" % os.getloadavg())
-    cfg = make_cfg(MODEL_SIZE)
+    cfg = make_cfg(MODEL_SIZE, model_size=model_size)
     agent = official_agent_mod.TDMPC2(cfg)
     print("official params", agent.model.total_params)
 
@@ -247,4 +248,4 @@ if __name__ == "__main__":
     if sys.argv[2:3] == ["parity"]:
         parity(*sys.argv[1:2], *sys.argv[3:5])
     else:
-        speed(sys.argv[1])
+        speed(sys.argv[1], int(sys.argv[2]) if len(sys.argv) > 2 else 5)

@@ -19,6 +19,9 @@ from platform.tasks.haptics import HapticStream
 
 _GC_FROZEN = False
 RENDER_SIZE = 256  # pixels, square: evaluation videos
+# ManiSkill tasks built as this project's subclass of them, the same task with more in it: the
+# curriculum's `perturbation` reset option and stage indicators (peg_insertion.py), stages (push_cube.py).
+REGISTERED_AS = {"PegInsertionSide-v1": "PegInsertionSidePerturbed-v1", "PushCube-v1": "PushCubeStaged-v1"}
 
 
 def _freeze_imported_objects() -> None:
@@ -49,8 +52,7 @@ def maniskill_kwargs(env_cfg) -> tuple[str, dict]:
     task_kwargs = OmegaConf.to_container(env_cfg.get("task_kwargs") or OmegaConf.create({}), resolve=True)
     if env_cfg.get("finger_coupling") == "drives":  # the schema allows it on the peg tasks only
         task_kwargs["finger_coupling"] = "drives"
-    # The original task plus a `perturbation` reset option for the curriculum; the same without it.
-    env_id = "PegInsertionSidePerturbed-v1" if env_cfg.id == "PegInsertionSide-v1" else env_cfg.id
+    env_id = REGISTERED_AS.get(env_cfg.id, env_cfg.id)
     return env_id, dict(obs_mode=env_cfg.obs_mode, control_mode=env_cfg.control_mode, reward_mode=env_cfg.reward_mode,
                         max_episode_steps=env_cfg.max_episode_steps, sim_backend=env_cfg.sim_backend,
                         render_backend=_render_backend(env_cfg.render_backend),
@@ -63,6 +65,8 @@ def _make_maniskill(env_cfg, num_envs: int, render: bool = False):
 
     import platform.tasks.complex_peg_hole.env  # noqa: F401  (registers ComplexPegHole-v1)
     import platform.tasks.complex_peg_hole.insertion  # noqa: F401  (registers ComplexPegInsertion-v1)
+    import platform.tasks.peg_insertion  # noqa: F401  (registers PegInsertionSidePerturbed-v1)
+    import platform.tasks.push_cube  # noqa: F401  (registers PushCubeStaged-v1)
 
     _freeze_imported_objects()
     env_id, kwargs = maniskill_kwargs(env_cfg)

@@ -1,0 +1,65 @@
+"""The arithmetic floor of a piece of work: the time of its matrix products alone.
+
+``record(fn)`` runs ``fn`` once under a dispatch mode that notes every matrix product the CPU is
+asked for (mm, addmm, bmm, baddbmm, forward and backward alike), with its operand shapes;
+``replay_ms(products)`` times just those products on fresh random operands of the same shapes,
+back to back, in the same process and thread settings. What a plan or an update costs beyond
+that is everything else: elementwise work, reductions, sampling, copies and Python.
+"""
+from __future__ import annotations
+
+import statistics
+import time
+
+import torch
+from torch.utils._python_dispatch import TorchDispatchMode
+
+MATMULS = {torch.ops.aten.mm.default: "mm", torch.ops.aten.addmm.default: "addmm",
+           torch.ops.aten.bmm.default: "bmm", torch.ops.aten.baddbmm.default: "baddbmm"}
+
+
+class _Recorder(TorchDispatchMode):
+    def __init__(self):
+        super().__init__()
+        self.products: list[tuple[str, tuple]] = []
+
+    def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+        if func in MATMULS:
+            shapes = tuple(tuple(a.shape) for a in args if isinstance(a, torch.Tensor))
+            self.products.append((MATMULS[func], shapes))
+        return func(*args, **(kwargs or {}))
+
+
+def record(fn) -> list[tuple[str, tuple]]:
+    """The matrix products (kind, operand shapes) that one call of ``fn`` performs."""
+    with _Recorder() as recorder:
+        fn()
+    return recorder.products
+
+
+def flops(products) -> float:
+    """Multiply-adds x 2 of the products."""
+    total = 0.0
+    for kind, shapes in products:
+        a, b = shapes[-2], shapes[-1]  # (.., n, k) @ (.., k, m)
+        batch = a[0] if kind in ("bmm", "baddbmm") else 1
+        total += 2.0 * batch * a[-2] * a[-1] * b[-1]
+    return total
+
+
+def replay_ms(products, repeats: int = 8) -> float:
+    """Median ms of running exactly ``products`` on random operands (preallocated)."""
+    calls = []
+    for kind, shapes in products:
+        operands = [torch.randn(s) for s in shapes]
+        op = {"mm": torch.mm, "addmm": torch.addmm, "bmm": torch.bmm, "baddbmm": torch.baddbmm}[kind]
+        calls.append((op, operands))
+    for op, operands in calls:  # warm caches and the allocator
+        op(*operands)
+    samples = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        for op, operands in calls:
+            op(*operands)
+        samples.append(time.perf_counter() - start)
+    return 1000 * statistics.median(samples)
