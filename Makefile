@@ -33,7 +33,7 @@ run: setup
 	$(PY) -m platform.run $(RUN_ARGS) $(ARGS)
 
 test: setup
-	$(PY) -m pytest -q -n auto --maxprocesses 2 --dist loadfile --durations=25 $(PYTEST_ARGS)  # a module per worker; the slowest tests: CI must stay under 40 min
+	$(PY) -m pytest -q -n auto --maxprocesses 2 --dist loadfile --no-loadscope-reorder --durations=25 $(PYTEST_ARGS)  # a module per worker, in collection order; the slowest tests: CI must stay under 40 min
 
 figures: setup
 	$(PY) -m platform.report $(FIGURE_ARGS)

@@ -23,9 +23,11 @@ def pytest_configure(config):
 
 
 # The modules that take longest (minutes of real runs), longest first: `make test`'s two workers take
-# whole files in collection order, and a long file collected last would run alone at the end.
-LONGEST_FIRST = ("test_learning.py", "test_cgthwm.py", "test_slurm.py", "test_curriculum.py", "test_report.py",
-                 "test_sweep.py", "test_ui.py", "test_reproducible.py", "test_schema.py", "test_demos_maniskill.py")
+# whole files in collection order (--no-loadscope-reorder), and a long file collected last would run
+# alone at the end.
+LONGEST_FIRST = ("test_learning.py", "test_learning_demos.py", "test_cgthwm.py", "test_slurm.py",
+                 "test_curriculum.py", "test_report.py", "test_sweep.py", "test_ui.py", "test_reproducible.py",
+                 "test_schema.py", "test_demos_maniskill.py")
 
 
 def pytest_collection_modifyitems(config, items):

@@ -75,8 +75,8 @@ class TDMPCAgent(WorldModelAgent):
         self.model = TDMPCModel(obs_dim, self.action_dim, cfg).to(self.device).eval()
         self.target = copy.deepcopy(self.model).requires_grad_(False)
         self.model_params = [p for n, p in self.model.named_parameters() if not n.startswith("_pi")]
-        self.optim = torch.optim.Adam(self.model_params, lr=cfg["lr"])
-        self.pi_optim = torch.optim.Adam(self.model._pi.parameters(), lr=cfg["lr"])
+        self.optim = torch.optim.Adam(self.model_params, lr=cfg["lr"], fused=True)  # one kernel, as TD-MPC2's
+        self.pi_optim = torch.optim.Adam(self.model._pi.parameters(), lr=cfg["lr"], fused=True)
         self.optimizers = {"model": self.optim, "pi": self.pi_optim}
         self.planner = MPPI(MPPIConfig(
             horizon=cfg["horizon"], iterations=cfg["iterations"], num_samples=cfg["num_samples"],

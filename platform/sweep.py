@@ -230,10 +230,9 @@ class StudySweeper(Sweeper):
         uri = tracking.resolve_uri(self.config.tracking.uri)
         client = tracking.open_client(uri)
         experiment_id = tracking.experiment_id(client, self.config.tracking.experiment, uri)
-        found = client.search_runs([experiment_id], f"tags.study = '{self.study_name}' and tags.study_storage = "
-                                                    f"'{self.storage}'")
-        if found:
-            return found[0].info.run_id
+        found = tracking.find_run(client, experiment_id, study=self.study_name, study_storage=self.storage)
+        if found is not None:
+            return found.info.run_id
         return client.create_run(experiment_id, run_name=f"study-{self.study_name}", tags={
             "study": self.study_name, "study_storage": self.storage, "method": self.config.method.name,
             "env": self.config.env.name, "space": f"sweeps/{self.space}.yaml"}).info.run_id

@@ -206,8 +206,11 @@ def _values(configs: list, field: str) -> str:
     return ",".join(sorted({str(OmegaConf.select(c, field)) for c in configs}))
 
 
-def find_parent(client, experiment_id: str, key: str):
-    found = client.search_runs([experiment_id], f"tags.multirun_key = '{key}'", max_results=1)
+def find_run(client, experiment_id: str, **tags: str):
+    """The newest run of the experiment whose tags have these values, or None: how a multirun's parent
+    and a study's run are found again when the same command runs a second time."""
+    query = " and ".join(f"tags.{name} = '{value}'" for name, value in tags.items())
+    found = client.search_runs([experiment_id], query, max_results=1)
     return found[0] if found else None
 
 
@@ -221,7 +224,7 @@ def open_multirun_parents(configs: list, key: str, command: str, commit: str) ->
     for (uri, name), jobs in groups.items():
         client = open_client(uri)
         experiment = experiment_id(client, name, uri)
-        previous = find_parent(client, experiment, key)
+        previous = find_run(client, experiment, multirun_key=key)
         tags = {"multirun_key": key, "overrides": command, "jobs": len(jobs), "git_commit": commit,
                 **{tag: _values(jobs, field) for tag, field in PARENT_TAGS.items()},
                 "mlflow.note.content": f"Multirun of {len(jobs)} jobs: `{command}`. Each job is a child run; "
@@ -243,7 +246,7 @@ def multirun_parent(uri: str | None, experiment: str, key: str, hydra_sweep_dir:
     every job records the sweep's directory on it (one value: the same for all)."""
     uri = resolve_uri(uri)
     client = open_client(uri)
-    parent = find_parent(client, experiment_id(client, experiment, uri), key)
+    parent = find_run(client, experiment_id(client, experiment, uri), multirun_key=key)
     if parent is None:
         return None
     _retrying(client.set_tag, parent.info.run_id, "hydra_sweep_dir", hydra_sweep_dir)

@@ -7,7 +7,7 @@ from omegaconf import OmegaConf
 
 from agents.common.buffer import ReplayBuffer
 from agents.common.math import TwoHot, symexp, symlog
-from agents.common.nets import SimNorm, mlp, param_count, soft_update
+from agents.common.nets import Dropout, Mish, SimNorm, mlp, param_count, soft_update
 from agents.common.planner import MPPI, MPPIConfig
 
 OBS = gym.spaces.Dict({"state": gym.spaces.Box(-np.inf, np.inf, (43,), np.float32)})
@@ -50,6 +50,44 @@ def test_simnorm_sums_to_one_per_group():
     groups = z.reshape(4, 3, 64, 8)
     torch.testing.assert_close(groups.sum(-1), torch.ones(4, 3, 64))
     assert (z >= 0).all()
+
+
+def test_mish_matches_torch_in_value_and_gradient_and_leaves_its_input_alone():
+    """Our Mish (one exp, in-place steps) against F.mish, both paths: with a gradient (the custom
+    backward) and without (planning), over the range a LayerNorm output reaches and past the cap at 20."""
+    x = torch.cat([torch.linspace(-30, 30, 601), torch.randn(4000) * 4]).reshape(-1, 43)
+    kept = x.clone()
+    with torch.no_grad():
+        torch.testing.assert_close(Mish()(x), torch.nn.functional.mish(x), rtol=1e-5, atol=1e-6)
+    assert torch.equal(x, kept)
+    ours, reference = x.clone().requires_grad_(), x.clone().requires_grad_()
+    grad = torch.randn_like(x)
+    Mish()(ours).backward(grad)
+    torch.nn.functional.mish(reference).backward(grad)
+    torch.testing.assert_close(ours.grad, reference.grad, rtol=1e-5, atol=1e-5)
+    assert torch.equal(ours.detach(), kept)
+
+
+def test_dropout_draws_independent_bernoulli_drops_and_scales_what_it_keeps():
+    """Our dropout's geometric gaps against nn.Dropout's definition: the drop rate, drops independent
+    of their neighbours (pairs at rate p^2), kept values scaled by 1 / (1 - p), the gradient through
+    the same mask, and nothing dropped in evaluation mode."""
+    p, n = 0.01, 4_000_000
+    dropout = Dropout(p)
+    x = torch.ones(2, n // 2, requires_grad=True)
+    y = dropout(x)
+    dropped = (y == 0).flatten()
+    sd = (p * (1 - p) / n) ** 0.5
+    assert abs(dropped.float().mean().item() - p) < 5 * sd
+    assert abs((dropped[1:] & dropped[:-1]).float().mean().item() - p * p) < 5 * (p * p / n) ** 0.5
+    assert dropped[-n // 100:].any()  # the last part of the tensor gets its drops too
+    torch.testing.assert_close(y[y != 0], torch.full_like(y[y != 0], 1 / (1 - p)))
+    y.sum().backward()
+    assert torch.equal(x.grad, y.detach())
+    assert not torch.equal(dropout(x), y)  # a fresh mask each call
+    assert dropout.eval()(x) is x
+    with pytest.raises(ValueError, match=r"\[0, 1\)"):
+        Dropout(1.0)
 
 
 def test_parameter_counts_match_the_official_sizes():

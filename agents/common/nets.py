@@ -9,31 +9,44 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 
+def _mish_parts(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """e = exp(x) (x capped at 20) and t = tanh(softplus(x)) = n / (n + 2), n = e (e + 2): one exp,
+    and two buffers however many steps (a CPU layer's elementwise cost is its memory passes)."""
+    e = x.clamp(max=20.0).exp_()
+    t = e + 2
+    t.mul_(e)
+    return e, t.div_(t + 2)
+
+
 class _MishFunction(torch.autograd.Function):
     @staticmethod
     def forward(ctx, x):
-        e = torch.exp(x.clamp(max=20.0))
-        n = e * (e + 2)
-        t = n / (n + 2)  # tanh(softplus(x)), from one exp
+        e, t = _mish_parts(x)
         ctx.save_for_backward(x, t, e)
         return x * t
 
     @staticmethod
     def backward(ctx, grad):
+        """grad (t + x (1 - t^2) e / (1 + e)), in two fresh buffers."""
         x, t, e = ctx.saved_tensors
-        return grad * (t + x * (1 - t * t) * (e / (1 + e)))
+        slope = (t * t).neg_().add_(1).mul_(x)
+        sigmoid = e + 1
+        torch.div(e, sigmoid, out=sigmoid)
+        return slope.mul_(sigmoid).add_(t).mul_(grad)
 
 
 class Mish(nn.Module):
     """x tanh(softplus(x)) from a single exp, in place when no gradient is needed: the same values
-    as F.mish (within 1e-6) about 4x faster on the CPU, where F.mish costs ~2/5 of a 512-wide layer."""
+    as F.mish (within 1e-6) about 3x faster on the CPU, where F.mish costs ~2/5 of a 512-wide layer."""
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if torch.is_grad_enabled() and x.requires_grad:
             return _MishFunction.apply(x)
-        n = torch.exp(x.clamp(max=20.0))
-        n.mul_(n + 2)
-        return x * n.div_(n + 2)
+        n = x.clamp(max=20.0).exp_()
+        d = n + 2
+        n.mul_(d)
+        torch.add(n, 2, out=d)
+        return n.div_(d).mul_(x)
 
 
 class SimNorm(nn.Module):
@@ -46,6 +59,30 @@ class SimNorm(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         shape = x.shape
         return F.softmax(x.reshape(*shape[:-1], -1, self.group), dim=-1).reshape(shape)
+
+
+class Dropout(nn.Module):
+    """Inverted dropout (nn.Dropout's i.i.d. Bernoulli(p) mask, kept values scaled by 1 / (1 - p)),
+    its mask drawn as geometric gaps between dropped elements: ~p n random draws instead of n. On the
+    CPU bernoulli_ cost ~6 ms per Q-ensemble layer at model size 1, 5x this. The mask is exact unless
+    the drops outnumber the gaps drawn (mean + 8 sd + 16): then the tail keeps all (p < 1e-15)."""
+
+    def __init__(self, p: float):
+        super().__init__()
+        if not 0 <= p < 1:
+            raise ValueError(f"dropout probability must be in [0, 1), got {p}")
+        self.p = p
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if not self.training or self.p == 0:
+            return x
+        n = x.numel()
+        expected = n * self.p
+        gaps = torch.empty(int(expected + 8 * math.sqrt(expected) + 16), dtype=torch.float64, device=x.device)
+        dropped = gaps.geometric_(self.p).cumsum_(0).sub_(1).clamp_(max=n).long()  # past the end: a spare slot
+        keep = torch.full((n + 1,), 1 / (1 - self.p), dtype=x.dtype, device=x.device)
+        keep[dropped] = 0
+        return x * keep[:n].view_as(x)
 
 
 def _params(layer: nn.Module, members: torch.Tensor | None, detach: bool):
@@ -105,7 +142,7 @@ class Block(nn.Module):
                  norm: bool = True, init: str = "trunc_normal"):
         super().__init__()
         self.linear = Linear(in_dim, out_dim, members, init)
-        self.dropout = nn.Dropout(dropout) if dropout else None
+        self.dropout = Dropout(dropout) if dropout else None
         self.norm = LayerNorm(out_dim, members) if norm else None
         self.act = act
 

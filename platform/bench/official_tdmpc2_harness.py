@@ -115,8 +115,8 @@ def make_cfg(MODEL_SIZE, dropout=0.01, model_size=5):
         log_std_min=-10, log_std_max=2, entropy_coef=1e-4,
         # critic
         num_bins=101, vmin=-10, vmax=+10,
-        # architecture (config.yaml defaults, then overwritten by MODEL_SIZE[5] below)
-        model_size=5, num_enc_layers=2, enc_dim=256, num_channels=32, mlp_dim=512,
+        # architecture (config.yaml defaults, then overwritten by MODEL_SIZE[model_size] below)
+        model_size=model_size, num_enc_layers=2, enc_dim=256, num_channels=32, mlp_dim=512,
         latent_dim=512, task_dim=96, num_q=5, dropout=dropout, simnorm_dim=8,
         # misc
         compile=False, seed=1,
@@ -125,7 +125,6 @@ def make_cfg(MODEL_SIZE, dropout=0.01, model_size=5):
     )
     # --- same derivations as official common/parser.py::parse_cfg ---
     cfg.bin_size = (cfg.vmax - cfg.vmin) / (cfg.num_bins - 1)
-    cfg.model_size = model_size
     for k, v in MODEL_SIZE[cfg.model_size].items():
         cfg[k] = v
     cfg.multitask = False

@@ -40,10 +40,14 @@ def _agent(model_size: int, device: str, compile_: bool):
     return TDMPC2Agent(obs_space, gym.spaces.Box(-1, 1, (ACTION_DIM,), np.float32), params, seed=0, device=device)
 
 
-def _timed(fn, repeats: int, device: str, warmup: int = 2) -> float:
+def _timed(fn, repeats: int, device: str, warmup: int = 2) -> tuple[float, float]:
+    """(the median ms of `repeats` calls, the seconds the `warmup` calls before them took)."""
     sync = torch.cuda.synchronize if device.startswith("cuda") else (lambda: None)
+    start = time.perf_counter()
     for _ in range(warmup):  # compiled: the first calls compile (and record the CUDA graph)
         fn()
+    sync()
+    warmup_s = time.perf_counter() - start
     samples = []
     for _ in range(repeats):
         sync()
@@ -51,7 +55,7 @@ def _timed(fn, repeats: int, device: str, warmup: int = 2) -> float:
         fn()
         sync()
         samples.append(time.perf_counter() - start)
-    return 1000 * statistics.median(samples)
+    return 1000 * statistics.median(samples), warmup_s
 
 
 def _work(model_size: int, device: str, compile_: bool = False):
@@ -69,8 +73,10 @@ def _work(model_size: int, device: str, compile_: bool = False):
 def measure_ours(model_size: int, repeats: int, device: str = "cpu", compile_: bool = False) -> dict[str, float]:
     agent, plan, update = _work(model_size, device, compile_)
     warmup = 4 if compile_ else 2
-    return {"plan_ms": _timed(plan, repeats, device, warmup), "update_ms": _timed(update, repeats, device, warmup),
-            "params": agent.parameter_count}
+    (plan_ms, plan_warmup_s), (update_ms, update_warmup_s) = (_timed(plan, repeats, device, warmup),
+                                                              _timed(update, repeats, device, warmup))
+    return {"plan_ms": plan_ms, "update_ms": update_ms, "params": agent.parameter_count,
+            "plan_warmup_s": plan_warmup_s, "update_warmup_s": update_warmup_s}
 
 
 def measure_floor(model_size: int, repeats: int) -> dict[str, float]:
@@ -112,9 +118,16 @@ def table(model_size: int, args) -> None:
     for name, row in rows:
         print(f"{name:16s}{int(row['params']):>10d}{row['plan_ms']:>10.1f}{row['update_ms']:>11.1f}")
     ours = rows[0][1]
+    if args.compile:
+        compiled = dict(rows)["ours compiled"]
+        print(f"compiled: its first 4 calls (compilation) took {compiled['plan_warmup_s']:.0f} s (plan) and "
+              f"{compiled['update_warmup_s']:.0f} s (update)")
     if args.official_src:
         print(f"speed-up over official: plan {rows[1][1]['plan_ms'] / ours['plan_ms']:.2f}x, "
               f"update {rows[1][1]['update_ms'] / ours['update_ms']:.2f}x")
+    if floor and args.compile:
+        print(f"compiled / floor: plan {compiled['plan_ms'] / floor['plan_ms']:.2f}x, "
+              f"update {compiled['update_ms'] / floor['update_ms']:.2f}x")
     if floor:
         print(f"ours / floor: plan {ours['plan_ms'] / floor['plan_ms']:.2f}x, update "
               f"{ours['update_ms'] / floor['update_ms']:.2f}x (the floor: {floor['plan_gflop']:.2f} and "
