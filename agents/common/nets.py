@@ -11,7 +11,7 @@ import torch.nn.functional as F
 
 def _mish_parts(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """e = exp(x) (x capped at 20) and t = tanh(softplus(x)) = n / (n + 2), n = e (e + 2): one exp,
-    and two buffers however many steps (a CPU layer's elementwise cost is its memory passes)."""
+    each step in place where it can be (a CPU layer's elementwise cost is its memory passes)."""
     e = x.clamp(max=20.0).exp_()
     t = e + 2
     t.mul_(e)
@@ -42,11 +42,7 @@ class Mish(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if torch.is_grad_enabled() and x.requires_grad:
             return _MishFunction.apply(x)
-        n = x.clamp(max=20.0).exp_()
-        d = n + 2
-        n.mul_(d)
-        torch.add(n, 2, out=d)
-        return n.div_(d).mul_(x)
+        return _mish_parts(x)[1].mul_(x)
 
 
 class SimNorm(nn.Module):
