@@ -2,9 +2,20 @@
 # Gives SAPIEN a Vulkan device on a machine without a GPU: Mesa's lavapipe from
 # bookworm-backports (bookworm's own mesa 22.3 lacks descriptorBindingPartiallyBound,
 # which SAPIEN requires). Does nothing where SAPIEN already finds a render device.
+# Also a C compiler where there is none: the fused CPU kernel (agents/common/fused.py) and
+# torch.compile build with it.
 # Usage: setup_system.sh PYTHON   (the venv's python, with sapien installed)
 set -euo pipefail
 python=${1:?usage: setup_system.sh PYTHON}
+
+if ! command -v "${CC:-cc}" >/dev/null; then
+  if [ "$(id -u)" -eq 0 ] && command -v apt-get >/dev/null; then
+    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq gcc libc6-dev >/dev/null
+    echo "setup_system: installed gcc"
+  else
+    echo "setup_system: no C compiler: planning and updates run on torch ops, slower; install gcc" >&2
+  fi
+fi
 
 sapien_has_device() {
   # A broken driver can crash the process, so probe in a child.

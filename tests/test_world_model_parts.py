@@ -7,6 +7,7 @@ from omegaconf import OmegaConf
 
 from agents.common.buffer import ReplayBuffer
 from agents.common.math import TwoHot, symexp, symlog
+from agents.common import fused
 from agents.common.nets import Dropout, Mish, SimNorm, mlp, param_count, soft_update
 from agents.common.planner import MPPI, MPPIConfig
 
@@ -66,6 +67,65 @@ def test_mish_matches_torch_in_value_and_gradient_and_leaves_its_input_alone():
     torch.nn.functional.mish(reference).backward(grad)
     torch.testing.assert_close(ours.grad, reference.grad, rtol=1e-5, atol=1e-5)
     assert torch.equal(ours.detach(), kept)
+
+
+def _forward_backward(net, x, grad, **kwargs):
+    net.zero_grad()
+    x = x.clone().requires_grad_()
+    out = net(x, **kwargs)
+    out.backward(grad)
+    return [out, x.grad, *(p.grad for p in net.parameters() if p.grad is not None)]
+
+
+def test_fused_layer_norm_mish_matches_the_torch_ops_in_value_and_gradient(monkeypatch):
+    """The CPU kernel (fused.py) against LayerNorm then Mish in torch ops, through a single network
+    and two members of an ensemble: outputs and the gradients of input, weights, gains and biases.
+    Gains up to 15 push pre-activations past Mish's cap at 20 and far below zero."""
+    assert fused.usable(torch.zeros(1)), "the kernel must build on every CI machine"
+    gomp = {line.split()[-1] for line in open("/proc/self/maps") if "libgomp" in line}
+    assert len(gomp) == 1, f"the kernel must share torch's OpenMP runtime, not bring its own: {gomp}"
+    torch.manual_seed(0)
+    for kwargs in ({}, {"members": torch.tensor([3, 1])}):
+        net = mlp(43, [384, 37], 8, members=5 if kwargs else None)  # 37: the vector loops' scalar tail
+        with torch.no_grad():
+            for block in net.layers[:-1]:
+                block.norm.weight.uniform_(-15, 15)
+                block.norm.bias.normal_(0, 2)
+        x, grad = torch.randn(3, 100, 43), torch.randn(2, 3, 100, 8) if kwargs else torch.randn(3, 100, 8)
+        ours = _forward_backward(net, x, grad, **kwargs)
+        with monkeypatch.context() as patch:
+            patch.setattr(fused, "usable", lambda x: False)
+            reference = _forward_backward(net, x, grad, **kwargs)
+            assert len(ours) == len(reference) == 2 + 2 * 4 + 2  # out, x, each block's 4 parameters, the head's 2
+        for a, b in zip(ours, reference):
+            a, b = a.detach(), b.detach()
+            torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5 * float(b.abs().max()))
+        with torch.no_grad():  # the planning path: no autograd record
+            torch.testing.assert_close(net(x, **kwargs), ours[0], rtol=1e-6, atol=1e-6)
+
+
+def test_fused_layer_norm_mish_keeps_a_nan_row_to_itself():
+    """A NaN (a diverged model) stays NaN in its own row, as in torch, so the planner's nan_to_num
+    still sees it; the other rows are untouched by it."""
+    x, gain, bias = torch.randn(4, 384), torch.ones(384), torch.zeros(384)
+    x[2, 7] = float("nan")
+    y = fused.layer_norm_mish(x, gain, bias)
+    assert y[2].isnan().all() and y[[0, 1, 3]].isfinite().all()
+    torch.testing.assert_close(y[[0, 1, 3]], fused.layer_norm_mish(x[[0, 1, 3]], gain, bias))
+
+
+def test_a_kernel_that_cannot_build_warns_with_the_fix_and_the_torch_ops_take_over(monkeypatch, tmp_path):
+    monkeypatch.setenv("CC", str(tmp_path / "no-such-compiler"))
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    fused.library.cache_clear()
+    try:
+        with pytest.warns(UserWarning, match="Fix: install a C compiler"):
+            assert not fused.usable(torch.zeros(1))
+        assert not list(tmp_path.rglob("*.so"))  # no half-built library left to load next time
+        net = mlp(5, [16], 3)
+        assert net(torch.randn(4, 5)).isfinite().all()
+    finally:
+        fused.library.cache_clear()
 
 
 def test_dropout_draws_independent_bernoulli_drops_and_scales_what_it_keeps():

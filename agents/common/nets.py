@@ -8,6 +8,8 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from agents.common import fused
+
 
 def _mish_parts(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """e = exp(x) (x capped at 20) and t = tanh(softplus(x)) = n / (n + 2), n = e (e + 2): one exp,
@@ -132,7 +134,8 @@ class LayerNorm(nn.Module):
 
 
 class Block(nn.Module):
-    """Linear -> [Dropout] -> LayerNorm -> activation: every hidden layer of TD-MPC2."""
+    """Linear -> [Dropout] -> LayerNorm -> activation: every hidden layer of TD-MPC2. LayerNorm then
+    Mish runs as one fused pass on the CPU (fused.py), else as the two modules."""
 
     def __init__(self, in_dim: int, out_dim: int, act: nn.Module, dropout: float = 0.0, members: int | None = None,
                  norm: bool = True, init: str = "trunc_normal"):
@@ -141,11 +144,14 @@ class Block(nn.Module):
         self.dropout = Dropout(dropout) if dropout else None
         self.norm = LayerNorm(out_dim, members) if norm else None
         self.act = act
+        self.norm_mish = norm and isinstance(act, Mish)
 
     def forward(self, x: torch.Tensor, members: torch.Tensor | None = None, detach: bool = False) -> torch.Tensor:
         x = self.linear(x, members, detach)
         if self.dropout is not None:
             x = self.dropout(x)
+        if self.norm_mish and fused.usable(x):
+            return fused.layer_norm_mish(x, *_params(self.norm, members, detach))
         if self.norm is not None:
             x = self.norm(x, members, detach)
         return self.act(x)

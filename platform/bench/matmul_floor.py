@@ -3,8 +3,9 @@
 ``record(fn)`` runs ``fn`` once under a dispatch mode that notes every matrix product the CPU is
 asked for (mm, addmm, bmm, baddbmm, forward and backward alike), with its operand shapes;
 ``replay_ms(products)`` times just those products on fresh random operands of the same shapes,
-back to back, in the same process and thread settings. What a plan or an update costs beyond
-that is everything else: elementwise work, reductions, sampling, copies and Python.
+back to back, in the same process and thread settings (``replayer`` gives the untimed callable).
+What a plan or an update costs beyond that is everything else: elementwise work, reductions,
+sampling, copies and Python.
 """
 from __future__ import annotations
 
@@ -47,19 +48,25 @@ def flops(products) -> float:
     return total
 
 
+def replayer(products):
+    """A callable that runs exactly ``products`` on random operands (made once, here), warmed up."""
+    ops = {"mm": torch.mm, "addmm": torch.addmm, "bmm": torch.bmm, "baddbmm": torch.baddbmm}
+    calls = [(ops[kind], [torch.randn(s) for s in shapes]) for kind, shapes in products]
+
+    def replay():
+        for op, operands in calls:
+            op(*operands)
+
+    replay()  # warm caches and the allocator
+    return replay
+
+
 def replay_ms(products, repeats: int = 8) -> float:
     """Median ms of running exactly ``products`` on random operands (preallocated)."""
-    calls = []
-    for kind, shapes in products:
-        operands = [torch.randn(s) for s in shapes]
-        op = {"mm": torch.mm, "addmm": torch.addmm, "bmm": torch.bmm, "baddbmm": torch.baddbmm}[kind]
-        calls.append((op, operands))
-    for op, operands in calls:  # warm caches and the allocator
-        op(*operands)
+    replay = replayer(products)
     samples = []
     for _ in range(repeats):
         start = time.perf_counter()
-        for op, operands in calls:
-            op(*operands)
+        replay()
         samples.append(time.perf_counter() - start)
     return 1000 * statistics.median(samples)

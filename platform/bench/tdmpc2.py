@@ -13,7 +13,8 @@ official code). Ours is measured before and after it, so a machine busy with som
 on CUDA), timed after its compilation. On the CPU every size also gets a ``floor`` row: the matrix
 products that our plan and update perform (recorded from one call each, forward and backward),
 timed alone on random operands of the same shapes (``matmul_floor.py``); each row then reads as
-ours / official / floor.
+ours / official / floor. Every timed call of ours is followed by its floor, and each ``/ floor``
+line is the median of those pairs' ratios, so the machine's drift over minutes cancels out.
 """
 from __future__ import annotations
 
@@ -40,22 +41,13 @@ def _agent(model_size: int, device: str, compile_: bool):
     return TDMPC2Agent(obs_space, gym.spaces.Box(-1, 1, (ACTION_DIM,), np.float32), params, seed=0, device=device)
 
 
-def _timed(fn, repeats: int, device: str, warmup: int = 2) -> tuple[float, float]:
-    """(the median ms of `repeats` calls, the seconds the `warmup` calls before them took)."""
+def _seconds(fn, device: str) -> float:
     sync = torch.cuda.synchronize if device.startswith("cuda") else (lambda: None)
-    start = time.perf_counter()
-    for _ in range(warmup):  # compiled: the first calls compile (and record the CUDA graph)
-        fn()
     sync()
-    warmup_s = time.perf_counter() - start
-    samples = []
-    for _ in range(repeats):
-        sync()
-        start = time.perf_counter()
-        fn()
-        sync()
-        samples.append(time.perf_counter() - start)
-    return 1000 * statistics.median(samples), warmup_s
+    start = time.perf_counter()
+    fn()
+    sync()
+    return time.perf_counter() - start
 
 
 def _work(model_size: int, device: str, compile_: bool = False):
@@ -67,28 +59,38 @@ def _work(model_size: int, device: str, compile_: bool = False):
     batch = {"obs": {"state": torch.randn(4, 256, OBS_DIM, device=device)},
              "action": torch.rand(3, 256, ACTION_DIM, device=device) * 2 - 1,
              "reward": torch.randn(3, 256, 1, device=device)}
-    return agent, lambda: agent.act(obs, explore=True), lambda: agent.learn(batch)
+    return agent, {"plan": lambda: agent.act(obs, explore=True), "update": lambda: agent.learn(batch)}
 
 
-def measure_ours(model_size: int, repeats: int, device: str = "cpu", compile_: bool = False) -> dict[str, float]:
-    agent, plan, update = _work(model_size, device, compile_)
-    warmup = 4 if compile_ else 2
-    (plan_ms, plan_warmup_s), (update_ms, update_warmup_s) = (_timed(plan, repeats, device, warmup),
-                                                              _timed(update, repeats, device, warmup))
-    return {"plan_ms": plan_ms, "update_ms": update_ms, "params": agent.parameter_count,
-            "plan_warmup_s": plan_warmup_s, "update_warmup_s": update_warmup_s}
+def floors(work: dict) -> dict:
+    """Per piece of work (CPU): (a callable running only its matrix products, their GFLOP)."""
+    from platform.bench.matmul_floor import flops, record, replayer
+
+    out = {}
+    for name, fn in work.items():
+        fn()  # as timed: warm
+        products = record(fn)
+        out[name] = (replayer(products), flops(products) / 1e9)
+    return out
 
 
-def measure_floor(model_size: int, repeats: int) -> dict[str, float]:
-    """Our plan's and update's matrix products alone (CPU), and their GFLOP."""
-    from platform.bench.matmul_floor import flops, record, replay_ms
-
-    agent, plan, update = _work(model_size, "cpu")
-    plan(), update()  # as timed: warm
-    products = {"plan": record(plan), "update": record(update)}
-    return {"plan_ms": replay_ms(products["plan"], repeats), "update_ms": replay_ms(products["update"], repeats),
-            "params": agent.parameter_count, "plan_gflop": flops(products["plan"]) / 1e9,
-            "update_gflop": flops(products["update"]) / 1e9}
+def measure(agent, work: dict, repeats: int, device: str, floor: dict | None, warmup: int = 2) -> dict[str, float]:
+    """Median ms of each piece of work after ``warmup`` calls (compiled: they compile). With a
+    ``floor``, each call is followed by its floor's, and ``<name>_ratio`` is the median of these
+    pairs' ratios: immune to this machine's drift, which reaches 1.4x within minutes."""
+    row = {"params": agent.parameter_count}
+    for name, fn in work.items():
+        row[f"{name}_warmup_s"] = sum(_seconds(fn, device) for _ in range(warmup))
+    samples = {name: [] for name in work}
+    for _ in range(repeats):
+        for name, fn in work.items():
+            samples[name].append((_seconds(fn, device), _seconds(floor[name][0], device) if floor else None))
+    for name, pairs in samples.items():
+        row[f"{name}_ms"] = 1000 * statistics.median(ours for ours, _ in pairs)
+        if floor:
+            row[f"{name}_floor_ms"] = 1000 * statistics.median(f for _, f in pairs)
+            row[f"{name}_ratio"] = statistics.median(ours / f for ours, f in pairs)
+    return row
 
 
 def measure_official(source: str, python: str, model_size: int) -> dict[str, float]:
@@ -104,35 +106,38 @@ def measure_official(source: str, python: str, model_size: int) -> dict[str, flo
 
 
 def table(model_size: int, args) -> None:
-    rows = [("ours (before)", measure_ours(model_size, args.repeats, args.device))]
+    agent, work = _work(model_size, args.device)
+    floor = floors(work) if args.device == "cpu" else None
+    rows = [("ours (before)", measure(agent, work, args.repeats, args.device, floor))]
     if args.official_src:
         rows.append(("official", measure_official(args.official_src, args.official_python, model_size)))
-        rows.append(("ours (after)", measure_ours(model_size, args.repeats, args.device)))
+        rows.append(("ours (after)", measure(agent, work, args.repeats, args.device, floor)))
     if args.compile:
-        rows.append(("ours compiled", measure_ours(model_size, args.repeats, args.device, compile_=True)))
-    floor = measure_floor(model_size, args.repeats) if args.device == "cpu" else None
+        compiled_agent, compiled_work = _work(model_size, args.device, compile_=True)
+        rows.append(("ours compiled", measure(compiled_agent, compiled_work, args.repeats, args.device, floor, 4)))
     if floor:
-        rows.append(("floor (matmuls)", floor))
+        rows.append(("floor (matmuls)", {"params": agent.parameter_count, "plan_ms": rows[0][1]["plan_floor_ms"],
+                                         "update_ms": rows[0][1]["update_floor_ms"]}))
     print(f"\nmodel size {model_size}, obs {OBS_DIM}, action {ACTION_DIM}, median of {args.repeats}")
     print(f"{'':16s}{'params':>10s}{'plan ms':>10s}{'update ms':>11s}")
     for name, row in rows:
         print(f"{name:16s}{int(row['params']):>10d}{row['plan_ms']:>10.1f}{row['update_ms']:>11.1f}")
-    ours = rows[0][1]
+    named = dict(rows)
     if args.compile:
-        compiled = dict(rows)["ours compiled"]
-        print(f"compiled: its first 4 calls (compilation) took {compiled['plan_warmup_s']:.0f} s (plan) and "
-              f"{compiled['update_warmup_s']:.0f} s (update)")
+        print(f"compiled: its first 4 calls (compilation) took {named['ours compiled']['plan_warmup_s']:.0f} s (plan) "
+              f"and {named['ours compiled']['update_warmup_s']:.0f} s (update)")
     if args.official_src:
-        print(f"speed-up over official: plan {rows[1][1]['plan_ms'] / ours['plan_ms']:.2f}x, "
-              f"update {rows[1][1]['update_ms'] / ours['update_ms']:.2f}x")
-    if floor and args.compile:
-        print(f"compiled / floor: plan {compiled['plan_ms'] / floor['plan_ms']:.2f}x, "
-              f"update {compiled['update_ms'] / floor['update_ms']:.2f}x")
+        ours = {k: (named["ours (before)"][k] + named["ours (after)"][k]) / 2 for k in ("plan_ms", "update_ms")}
+        print(f"speed-up over official (against the mean of ours before and after it): plan "
+              f"{named['official']['plan_ms'] / ours['plan_ms']:.2f}x, update "
+              f"{named['official']['update_ms'] / ours['update_ms']:.2f}x")
     if floor:
-        print(f"ours / floor: plan {ours['plan_ms'] / floor['plan_ms']:.2f}x, update "
-              f"{ours['update_ms'] / floor['update_ms']:.2f}x (the floor: {floor['plan_gflop']:.2f} and "
-              f"{floor['update_gflop']:.2f} GFLOP, {1000 * floor['plan_gflop'] / floor['plan_ms']:.0f} and "
-              f"{1000 * floor['update_gflop'] / floor['update_ms']:.0f} GFLOP/s)")
+        print(f"floor: {floor['plan'][1]:.2f} and {floor['update'][1]:.2f} GFLOP, at "
+              f"{floor['plan'][1] / named['floor (matmuls)']['plan_ms'] * 1000:.0f} and "
+              f"{floor['update'][1] / named['floor (matmuls)']['update_ms'] * 1000:.0f} GFLOP/s")
+        for name, row in rows:
+            if "plan_ratio" in row:  # medians of the paired ratios
+                print(f"{name} / floor: plan {row['plan_ratio']:.2f}x, update {row['update_ratio']:.2f}x")
 
 
 def main() -> None:
