@@ -59,8 +59,11 @@ def main(cfg: DictConfig) -> float:
     _, threads = launch.parallelism(launcher, cfg.launch.max_parallel, cfg.torch_threads)
     import torch
 
+    from agents.common.allocator import keep_freed_memory
+
     if threads:
         torch.set_num_threads(threads)
+    keep_freed_memory()
     commit = tracking.git_commit()
     key = tracking.run_key(cfg, commit)
     cfg.device = _device(cfg.device)

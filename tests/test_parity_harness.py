@@ -59,7 +59,7 @@ def test_the_tracer_reads_mean_and_std_after_every_mppi_iteration():
 
 
 def test_the_floor_records_every_matrix_product_of_a_forward_and_backward_pass():
-    from platform.bench.matmul_floor import flops, record, replay_ms
+    from platform.bench.matmul_floor import flops, record, replayer
 
     torch.manual_seed(0)
     net = torch.nn.Sequential(torch.nn.Linear(16, 8), torch.nn.Linear(8, 4))
@@ -68,4 +68,4 @@ def test_the_floor_records_every_matrix_product_of_a_forward_and_backward_pass()
     # forward: 2 addmm; backward: both weight gradients and layer 2's input gradient
     assert sorted(kind for kind, _ in products) == ["addmm", "addmm", "mm", "mm", "mm"]
     assert flops(products) == 2 * (32 * 16 * 8 + 32 * 8 * 4 + 4 * 32 * 8 + 32 * 4 * 8 + 8 * 32 * 16)
-    assert replay_ms(products, repeats=3) > 0
+    assert record(replayer(products)) == products  # the floor's replay runs exactly these, nothing else

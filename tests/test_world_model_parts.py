@@ -46,6 +46,30 @@ def test_two_hot_round_trip_and_support():
     assert losses[1] < min(losses[0], losses[2])
 
 
+def test_fused_two_hot_decoding_matches_the_torch_ops(monkeypatch):
+    """The CPU kernel (no gradient: planning, TD targets) against softmax, weights, sum and symexp
+    in torch, on logits spread wide (decoded values across the support and at its ends), an
+    ensemble's leading dims, and a NaN row that must stay NaN in its own row only."""
+    two_hot = TwoHot(101, -10, 10)
+    logits = torch.cat([torch.randn(2, 300, 101) * 3, torch.randn(2, 1, 101) * 40], dim=1)
+    logits[1, 5] = torch.linspace(-600, 600, 101)  # (almost) all the weight on the top bin
+    logits[0, 7, 3] = float("nan")
+    with torch.no_grad():
+        ours = two_hot.decode(logits)
+        with monkeypatch.context() as patch:
+            patch.setattr(fused, "usable", lambda x: False)
+            reference = two_hot.decode(logits)
+    assert ours.shape == reference.shape == (2, 301, 1)
+    assert ours[0, 7].isnan().all() and ours.isnan().sum() == 1
+    finite = reference.isfinite()
+    torch.testing.assert_close(ours[finite], reference[finite], rtol=2e-5, atol=1e-5)
+    torch.testing.assert_close(ours[1, 5], symexp(torch.tensor([10.0])), rtol=1e-5, atol=0)
+    # with a gradient to take, decoding stays on the differentiable torch ops
+    grad_logits = logits[1].clone().requires_grad_()
+    two_hot.decode(grad_logits).sum().backward()
+    assert grad_logits.grad.isfinite().all()
+
+
 def test_simnorm_sums_to_one_per_group():
     z = SimNorm(8)(torch.randn(4, 3, 512) * 5)
     groups = z.reshape(4, 3, 64, 8)
@@ -72,26 +96,31 @@ def test_mish_matches_torch_in_value_and_gradient_and_leaves_its_input_alone():
 def _forward_backward(net, x, grad, **kwargs):
     net.zero_grad()
     x = x.clone().requires_grad_()
+    torch.manual_seed(1)  # the same dropout masks on both paths
     out = net(x, **kwargs)
     out.backward(grad)
     return [out, x.grad, *(p.grad for p in net.parameters() if p.grad is not None)]
 
 
 def test_fused_layer_norm_mish_matches_the_torch_ops_in_value_and_gradient(monkeypatch):
-    """The CPU kernel (fused.py) against LayerNorm then Mish in torch ops, through a single network
-    and two members of an ensemble: outputs and the gradients of input, weights, gains and biases.
-    Gains up to 15 push pre-activations past Mish's cap at 20 and far below zero."""
+    """The CPU kernel (fused.py: the linear bias, LayerNorm and Mish) against the torch ops, through
+    a single network, two members of an ensemble, and an ensemble with dropout active: outputs and
+    the gradients of input, weights, linear biases, gains and biases. Gains up to 15 push
+    pre-activations past Mish's cap at 20 and far below zero."""
     assert fused.usable(torch.zeros(1)), "the kernel must build on every CI machine"
     gomp = {line.split()[-1] for line in open("/proc/self/maps") if "libgomp" in line}
     assert len(gomp) == 1, f"the kernel must share torch's OpenMP runtime, not bring its own: {gomp}"
     torch.manual_seed(0)
-    for kwargs in ({}, {"members": torch.tensor([3, 1])}):
-        net = mlp(43, [384, 37], 8, members=5 if kwargs else None)  # 37: the vector loops' scalar tail
+    for kwargs, dropout in (({}, 0.0), ({"members": torch.tensor([3, 1])}, 0.0), ({}, 0.3)):
+        members = 5 if kwargs or dropout else None
+        net = mlp(43, [384, 37], 8, members=members, dropout=dropout)  # 37: the vector loops' scalar tail
         with torch.no_grad():
             for block in net.layers[:-1]:
+                block.linear.bias.normal_(0, 1)
                 block.norm.weight.uniform_(-15, 15)
                 block.norm.bias.normal_(0, 2)
-        x, grad = torch.randn(3, 100, 43), torch.randn(2, 3, 100, 8) if kwargs else torch.randn(3, 100, 8)
+        x = torch.randn(3, 100, 43)
+        grad = torch.randn(len(kwargs.get("members", range(members or 0))) or 1, 3, 100, 8).squeeze(0)
         ours = _forward_backward(net, x, grad, **kwargs)
         with monkeypatch.context() as patch:
             patch.setattr(fused, "usable", lambda x: False)
@@ -101,17 +130,22 @@ def test_fused_layer_norm_mish_matches_the_torch_ops_in_value_and_gradient(monke
             a, b = a.detach(), b.detach()
             torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5 * float(b.abs().max()))
         with torch.no_grad():  # the planning path: no autograd record
+            torch.manual_seed(1)
             torch.testing.assert_close(net(x, **kwargs), ours[0], rtol=1e-6, atol=1e-6)
+        if dropout:
+            net.eval()
+            with torch.no_grad():
+                assert not torch.allclose(net(x), ours[0]), "dropout was active in training"
 
 
 def test_fused_layer_norm_mish_keeps_a_nan_row_to_itself():
     """A NaN (a diverged model) stays NaN in its own row, as in torch, so the planner's nan_to_num
     still sees it; the other rows are untouched by it."""
-    x, gain, bias = torch.randn(4, 384), torch.ones(384), torch.zeros(384)
+    x, lbias, gain, bias = torch.randn(4, 384), torch.randn(384), torch.ones(384), torch.zeros(384)
     x[2, 7] = float("nan")
-    y = fused.layer_norm_mish(x, gain, bias)
+    y = fused.linear_bias_layer_norm_mish(x, lbias, gain, bias)
     assert y[2].isnan().all() and y[[0, 1, 3]].isfinite().all()
-    torch.testing.assert_close(y[[0, 1, 3]], fused.layer_norm_mish(x[[0, 1, 3]], gain, bias))
+    torch.testing.assert_close(y[[0, 1, 3]], fused.linear_bias_layer_norm_mish(x[[0, 1, 3]], lbias, gain, bias))
 
 
 def test_a_kernel_that_cannot_build_warns_with_the_fix_and_the_torch_ops_take_over(monkeypatch, tmp_path):
@@ -277,7 +311,8 @@ def test_a_corrupt_checkpoint_is_refused_with_a_one_line_error(tmp_path):
 @pytest.mark.integration
 def test_the_compiled_path_plans_and_updates_like_the_eager_one():
     """compile=true (the GPU path, here on the CPU backend) changes speed, not results: with inductor
-    drawing random numbers as eager torch does, the same seed gives the same plans and updates."""
+    drawing random numbers as eager torch does, the same seed gives the same plans and updates. The
+    compiled update's graph calls the fused CPU kernel as an operator, forward and backward."""
     from agents import make_agent
     from torch._inductor import config as inductor
 
@@ -291,8 +326,10 @@ def test_the_compiled_path_plans_and_updates_like_the_eager_one():
             _fill(agent, 60, episode=30)
             torch.manual_seed(1)  # plans first: MPPI's elite choice would amplify float-level drift of updates
             actions = [agent.act(obs, explore=explore) for explore in (False, True, True)]
-            updates = [agent.update() for _ in range(2)]
+            with torch.profiler.profile() as profile:
+                updates = [agent.update() for _ in range(2)]
             results.append((updates, actions))
+    assert {"cgthwm::layer_norm_mish", "cgthwm::layer_norm_mish_backward"} <= {e.name for e in profile.events()}
     (eager_updates, eager_actions), (compiled_updates, compiled_actions) = results
     for eager, compiled in zip(eager_updates, compiled_updates):
         assert eager.keys() == compiled.keys()

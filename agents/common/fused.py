@@ -1,11 +1,14 @@
-"""LayerNorm, its gain and bias, and Mish in one pass on the CPU (``layer_norm_mish.c``).
+"""Fused CPU kernels (``fused.c``): a hidden layer's bias, dropout mask, LayerNorm, its gain and
+bias, and Mish in one pass after a bias-free matrix product; two-hot decoding in one pass.
 
-Every hidden layer of TD-MPC2 ends in these three; in torch they are ~8 elementwise passes and
-allocations, which on a CPU cost about a quarter of a plan at model size 1. The C file is built
-once per machine and CPU with the system C compiler (``$CC``, else ``cc``; well under a second) into
+Every hidden layer of TD-MPC2 ends in the first; in torch they are ~9 elementwise passes and
+allocations (the bias copied into the product's output among them), which on a CPU cost about a
+quarter of a plan at model size 1. Every reward and Q prediction in a plan is decoded from 101
+logits: softmax, weights, sum and symexp, 8 more passes. The C file is built once per machine and
+CPU with the system C compiler (``$CC``, else ``cc``; well under a second) into
 ``$XDG_CACHE_HOME/cgthwm/kernels`` and loaded with ctypes. Its OpenMP runtime is the one torch
-already loaded, so it runs on torch's threads. Where it cannot run (no compiler, a GPU tensor, under
-torch.compile, which fuses the same ops itself) nets.Block takes the torch ops instead.
+already loaded, so it runs on torch's threads. Where it cannot run (no compiler, a GPU tensor,
+float64) the torch ops run instead; under torch.compile see ``usable``.
 """
 from __future__ import annotations
 
@@ -20,7 +23,7 @@ from pathlib import Path
 
 import torch
 
-SOURCE = Path(__file__).with_name("layer_norm_mish.c")
+SOURCE = Path(__file__).with_name("fused.c")
 FLAGS = ["-O3", "-march=native", "-fno-math-errno", "-fopenmp", "-shared", "-fPIC"]
 
 
@@ -38,7 +41,7 @@ def library() -> ctypes.CDLL | None:
     compiler = os.environ.get("CC", "cc")
     key = hashlib.sha256("\0".join([SOURCE.read_text(), *FLAGS, compiler, _cpu_flags()]).encode()).hexdigest()[:16]
     cache = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "cgthwm" / "kernels"
-    path = cache / f"layer_norm_mish-{key}.so"
+    path = cache / f"fused-{key}.so"
     if not path.exists():
         cache.mkdir(parents=True, exist_ok=True)
         fd, partial = tempfile.mkstemp(suffix=".so", dir=cache)
@@ -48,20 +51,30 @@ def library() -> ctypes.CDLL | None:
         except (OSError, subprocess.CalledProcessError) as error:
             os.unlink(partial)
             detail = (getattr(error, "stderr", None) or str(error)).strip().splitlines()[-1:]
-            warnings.warn(f"the fused LayerNorm+Mish CPU kernel did not build ({' '.join(detail)}); "
+            warnings.warn(f"the fused CPU kernels did not build ({' '.join(detail)}); "
                           f"using torch ops (slower). Fix: install a C compiler with OpenMP (apt install gcc) or set CC")
             return None
         os.replace(partial, path)  # atomic: parallel test workers may build at the same time
     lib = ctypes.CDLL(str(path))
     floats, i64 = ctypes.c_void_p, ctypes.c_int64
-    lib.forward.argtypes = [floats] * 6 + [i64, ctypes.c_int, i64]
-    lib.backward.argtypes = [floats] * 9 + [i64, ctypes.c_int, i64, i64, ctypes.c_int]
+    lib.forward.argtypes = [floats] * 9 + [i64, ctypes.c_int, i64]
+    lib.backward.argtypes = [floats] * 12 + [i64, ctypes.c_int, i64, i64, ctypes.c_int]
+    lib.two_hot_decode.argtypes = [floats] * 2 + [i64, ctypes.c_int, ctypes.c_float, ctypes.c_float]
     return lib
 
 
+@torch.compiler.assume_constant_result  # torch.compile takes its value at tracing, not the build inside it
+def _built() -> bool:
+    return library() is not None
+
+
 def usable(x: torch.Tensor) -> bool:
-    return (x.device.type == "cpu" and x.dtype == torch.float32 and not torch.compiler.is_compiling()
-            and library() is not None)
+    """A CPU float32 tensor and a built library; under torch.compile only where gradients are taken:
+    inductor's own fusion of these ops into their neighbours makes a faster plan (1.24x the matrix
+    products' floor at size 1, against 1.31x calling the kernel), its backward a slower update
+    (1.53x against 1.42x)."""
+    return (x.device.type == "cpu" and x.dtype == torch.float32 and _built()
+            and (torch.is_grad_enabled() or not torch.compiler.is_compiling()))
 
 
 def _layout(x: torch.Tensor, gain: torch.Tensor) -> tuple[int, int, int, int]:
@@ -72,34 +85,112 @@ def _layout(x: torch.Tensor, gain: torch.Tensor) -> tuple[int, int, int, int]:
     return rows, dim, rows // members, members
 
 
-def _pointers(*tensors: torch.Tensor) -> list[int]:
-    return [t.data_ptr() for t in tensors]
+def _pointer(t: torch.Tensor | None) -> int | None:
+    return None if t is None else t.data_ptr()
+
+
+def _forward(x, lbias, keep, gain, bias, slope, y=None):
+    """y (into ``y`` if given, which may be ``x``; and, where ``slope`` is a tensor, dMish/dh into
+    it); the row means and 1 / std."""
+    rows, dim, per_member, _ = _layout(x, gain)
+    y, mean, rstd = torch.empty_like(x) if y is None else y, x.new_empty(rows), x.new_empty(rows)
+    library().forward(*map(_pointer, (x, lbias, keep, gain, bias, y, mean, rstd, slope)), rows, dim, per_member)
+    return y, mean, rstd
+
+
+def _backward(x, lbias, keep, gain, mean, rstd, slope, dy):
+    """The gradients of x, lbias, gain and bias."""
+    dy = dy.contiguous()
+    rows, dim, per_member, members = _layout(x, gain)
+    threads = torch.get_num_threads()  # each thread sums its rows' parameter gradients apart
+    dx = torch.empty_like(x)
+    dlbias, dgain, dbias = x.new_zeros(3, threads, members, dim).unbind(0)
+    library().backward(*map(_pointer, (x, lbias, keep, gain, mean, rstd, slope, dy, dx, dlbias, dgain, dbias)),
+                       rows, dim, per_member, members, threads)
+    return dx, *(d.sum(0).view_as(gain) for d in (dlbias, dgain, dbias))
 
 
 class _LayerNormMish(torch.autograd.Function):
+    """Eager autograd: ~3x less per-call overhead than the operators below (~40 against ~130 us)."""
+
     @staticmethod
-    def forward(ctx, x, gain, bias):
-        x, gain, bias = x.contiguous(), gain.contiguous(), bias.contiguous()
-        rows, dim, per_member, _ = _layout(x, gain)
-        y, mean, rstd = torch.empty_like(x), x.new_empty(rows), x.new_empty(rows)
-        library().forward(*_pointers(x, gain, bias, y, mean, rstd), rows, dim, per_member)
-        ctx.save_for_backward(x, gain, bias, mean, rstd)
+    def forward(ctx, x, lbias, gain, bias, keep):
+        slope = torch.empty_like(x)
+        y, mean, rstd = _forward(x, lbias, keep, gain, bias, slope)
+        ctx.save_for_backward(x, lbias, gain, mean, rstd, slope, keep)
         return y
 
     @staticmethod
     def backward(ctx, dy):
-        x, gain, bias, mean, rstd = ctx.saved_tensors
-        dy = dy.contiguous()
-        rows, dim, per_member, members = _layout(x, gain)
-        threads = torch.get_num_threads()  # each thread sums its rows' gain and bias gradients apart
-        dx = torch.empty_like(x)
-        dgain, dbias = x.new_zeros(threads, members, dim), x.new_zeros(threads, members, dim)
-        library().backward(*_pointers(x, gain, bias, mean, rstd, dy, dx, dgain, dbias), rows, dim, per_member,
-                           members, threads)
-        return dx, dgain.sum(0).view_as(gain), dbias.sum(0).view_as(bias)
+        x, lbias, gain, mean, rstd, slope, keep = ctx.saved_tensors
+        return *_backward(x, lbias, keep, gain, mean, rstd, slope, dy), None
 
 
-def layer_norm_mish(x: torch.Tensor, gain: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
-    """Mish(LayerNorm(x) gain + bias) over the last dim; ``gain`` and ``bias`` are (dim) vectors,
-    or (K, 1, dim) for an ensemble's (K, N, dim). Needs ``usable(x)``."""
-    return _LayerNormMish.apply(x, gain, bias)
+# The same kernels as torch operators, for torch.compile's graphs: they call them as opaque kernels,
+# in place of inductor's own code for these ops.
+@torch.library.custom_op("cgthwm::layer_norm_mish", mutates_args=())
+def _layer_norm_mish_op(x: torch.Tensor, lbias: torch.Tensor, gain: torch.Tensor, bias: torch.Tensor,
+                        keep: torch.Tensor | None, grad: bool) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor,
+                                                                        torch.Tensor]:
+    """y, the row means, 1 / std and (with ``grad``; else empty) dMish/dh."""
+    slope = torch.empty_like(x) if grad else x.new_empty(0)
+    return *_forward(x, lbias, keep, gain, bias, slope if grad else None), slope
+
+
+@_layer_norm_mish_op.register_fake
+def _(x, lbias, gain, bias, keep, grad):
+    rows = x.numel() // x.shape[-1]
+    return torch.empty_like(x), x.new_empty(rows), x.new_empty(rows), torch.empty_like(x) if grad else x.new_empty(0)
+
+
+@torch.library.custom_op("cgthwm::layer_norm_mish_backward", mutates_args=())
+def _layer_norm_mish_backward_op(x: torch.Tensor, lbias: torch.Tensor, keep: torch.Tensor | None,
+                                 gain: torch.Tensor, mean: torch.Tensor, rstd: torch.Tensor, slope: torch.Tensor,
+                                 dy: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    return _backward(x, lbias, keep, gain, mean, rstd, slope, dy)
+
+
+@_layer_norm_mish_backward_op.register_fake
+def _(x, lbias, keep, gain, mean, rstd, slope, dy):
+    return torch.empty_like(x), torch.empty_like(gain), torch.empty_like(gain), torch.empty_like(gain)
+
+
+def _save_for_op_backward(ctx, inputs, output):
+    x, lbias, gain, _, keep, _ = inputs
+    _, mean, rstd, slope = output
+    ctx.save_for_backward(x, lbias, gain, mean, rstd, slope, keep)
+
+
+def _op_backward(ctx, dy, *_):
+    x, lbias, gain, mean, rstd, slope, keep = ctx.saved_tensors
+    return *_layer_norm_mish_backward_op(x, lbias, keep, gain, mean, rstd, slope, dy), None, None
+
+
+_layer_norm_mish_op.register_autograd(_op_backward, setup_context=_save_for_op_backward)
+
+
+def linear_bias_layer_norm_mish(x: torch.Tensor, lbias: torch.Tensor, gain: torch.Tensor, bias: torch.Tensor,
+                                keep: torch.Tensor | None = None, in_place: bool = False) -> torch.Tensor:
+    """Mish(LayerNorm((x + lbias) keep) gain + bias) over the last dim, ``x`` a matrix product
+    without its bias ``lbias``, ``keep`` (like ``x``) dropout's multiplier or None; ``lbias``,
+    ``gain`` and ``bias`` are (dim) vectors, or (K, 1, dim) for an ensemble's (K, N, dim). Needs
+    ``usable(x)``. Without a gradient to take (planning) it writes no slope for a backward, and
+    outside torch.compile it records nothing for autograd and ``in_place`` writes the result over
+    ``x`` (whose rows are then still in cache)."""
+    x, lbias, gain, bias = x.contiguous(), lbias.contiguous(), gain.contiguous(), bias.contiguous()
+    keep = None if keep is None else keep.contiguous()
+    grad = torch.is_grad_enabled() and any(t.requires_grad for t in (x, lbias, gain, bias))
+    if torch.compiler.is_compiling():
+        return _layer_norm_mish_op(x, lbias, gain, bias, keep, grad)[0]
+    if grad:
+        return _LayerNormMish.apply(x, lbias, gain, bias, keep)
+    return _forward(x, lbias, keep, gain, bias, None, x if in_place else None)[0]
+
+
+def two_hot_decode(logits: torch.Tensor, vmin: float, step: float) -> torch.Tensor:
+    """(..., bins) logits -> (..., 1): symexp of the softmax-weighted bin, bin_j = vmin + j step.
+    No gradient (planning, TD targets); needs ``usable(logits)``, so never inside a compiled graph."""
+    logits = logits.contiguous()
+    out = logits.new_empty(*logits.shape[:-1], 1)
+    library().two_hot_decode(logits.data_ptr(), out.data_ptr(), out.numel(), logits.shape[-1], vmin, step)
+    return out

@@ -4,6 +4,8 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
+from agents.common import fused
+
 
 def symlog(x: torch.Tensor) -> torch.Tensor:
     return torch.sign(x) * torch.log1p(x.abs())
@@ -38,7 +40,11 @@ class TwoHot:
         return target.scatter_add_(-1, lower + 1, upper_weight)
 
     def decode(self, logits: torch.Tensor) -> torch.Tensor:
-        """(..., num_bins) logits -> (..., 1) scalars: symexp of the expected bin."""
+        """(..., num_bins) logits -> (..., 1) scalars: symexp of the expected bin (one fused pass on
+        the CPU where no gradient is taken)."""
+        no_gradient = not (torch.is_grad_enabled() and logits.requires_grad)
+        if no_gradient and not torch.compiler.is_compiling() and fused.usable(logits):
+            return fused.two_hot_decode(logits, self.vmin, self.bin_size)
         expected = (F.softmax(logits, dim=-1) * self.bins(logits.device)).sum(-1, keepdim=True)
         return symexp(expected)
 

@@ -74,13 +74,17 @@ class Dropout(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if not self.training or self.p == 0:
             return x
+        return x * self.mask(x)
+
+    def mask(self, x: torch.Tensor) -> torch.Tensor:
+        """A fresh multiplier for ``x`` (its shape): 0 where dropped, 1 / (1 - p) where kept."""
         n = x.numel()
         expected = n * self.p
         gaps = torch.empty(int(expected + 8 * math.sqrt(expected) + 16), dtype=torch.float64, device=x.device)
         dropped = gaps.geometric_(self.p).cumsum_(0).sub_(1).clamp_(max=n).long()  # past the end: a spare slot
         keep = torch.full((n + 1,), 1 / (1 - self.p), dtype=x.dtype, device=x.device)
         keep[dropped] = 0
-        return x * keep[:n].view_as(x)
+        return keep[:n].view_as(x)
 
 
 def _params(layer: nn.Module, members: torch.Tensor | None, detach: bool):
@@ -108,13 +112,15 @@ class Linear(nn.Module):
         self.weight = nn.Parameter(weight)
         self.bias = nn.Parameter(torch.zeros((out_dim,) if members is None else (members, 1, out_dim)))
 
-    def forward(self, x: torch.Tensor, members: torch.Tensor | None = None, detach: bool = False) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, members: torch.Tensor | None = None, detach: bool = False,
+                add_bias: bool = True) -> torch.Tensor:
+        """``add_bias=False``: x W^T alone, for a caller that adds the bias itself (Block)."""
         weight, bias = _params(self, members, detach)
         if self.members is None:
-            return F.linear(x, weight, bias)
+            return F.linear(x, weight, bias if add_bias else None)
         if x.dim() == 2:
             x = x.unsqueeze(0).expand(weight.shape[0], -1, -1)
-        return torch.baddbmm(bias, x, weight)
+        return torch.baddbmm(bias, x, weight) if add_bias else torch.bmm(x, weight)
 
 
 class LayerNorm(nn.Module):
@@ -134,8 +140,9 @@ class LayerNorm(nn.Module):
 
 
 class Block(nn.Module):
-    """Linear -> [Dropout] -> LayerNorm -> activation: every hidden layer of TD-MPC2. LayerNorm then
-    Mish runs as one fused pass on the CPU (fused.py), else as the two modules."""
+    """Linear -> [Dropout] -> LayerNorm -> activation: every hidden layer of TD-MPC2. On the CPU the
+    linear layer's bias, the dropout mask, LayerNorm and Mish run as one fused pass after a
+    bias-free matrix product (fused.py)."""
 
     def __init__(self, in_dim: int, out_dim: int, act: nn.Module, dropout: float = 0.0, members: int | None = None,
                  norm: bool = True, init: str = "trunc_normal"):
@@ -147,14 +154,21 @@ class Block(nn.Module):
         self.norm_mish = norm and isinstance(act, Mish)
 
     def forward(self, x: torch.Tensor, members: torch.Tensor | None = None, detach: bool = False) -> torch.Tensor:
+        if self.norm_mish and fused.usable(x):
+            return self._fused(x, members, detach)
         x = self.linear(x, members, detach)
         if self.dropout is not None:
             x = self.dropout(x)
-        if self.norm_mish and fused.usable(x):
-            return fused.layer_norm_mish(x, *_params(self.norm, members, detach))
         if self.norm is not None:
             x = self.norm(x, members, detach)
         return self.act(x)
+
+    def _fused(self, x: torch.Tensor, members: torch.Tensor | None, detach: bool) -> torch.Tensor:
+        x = self.linear(x, members, detach, add_bias=False)
+        keep = self.dropout.mask(x) if self.dropout is not None and self.dropout.training else None
+        return fused.linear_bias_layer_norm_mish(x, _params(self.linear, members, detach)[1],
+                                                 *_params(self.norm, members, detach), keep,
+                                                 in_place=True)  # x: this block's own temporary
 
 
 class MLP(nn.Module):

@@ -2,15 +2,12 @@
 
 ``record(fn)`` runs ``fn`` once under a dispatch mode that notes every matrix product the CPU is
 asked for (mm, addmm, bmm, baddbmm, forward and backward alike), with its operand shapes;
-``replay_ms(products)`` times just those products on fresh random operands of the same shapes,
-back to back, in the same process and thread settings (``replayer`` gives the untimed callable).
+``replayer(products)`` gives a callable that runs just those products on random operands of the
+same shapes (made once), back to back, in the same process and thread settings, to be timed.
 What a plan or an update costs beyond that is everything else: elementwise work, reductions,
 sampling, copies and Python.
 """
 from __future__ import annotations
-
-import statistics
-import time
 
 import torch
 from torch.utils._python_dispatch import TorchDispatchMode
@@ -59,14 +56,3 @@ def replayer(products):
 
     replay()  # warm caches and the allocator
     return replay
-
-
-def replay_ms(products, repeats: int = 8) -> float:
-    """Median ms of running exactly ``products`` on random operands (preallocated)."""
-    replay = replayer(products)
-    samples = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        replay()
-        samples.append(time.perf_counter() - start)
-    return 1000 * statistics.median(samples)

@@ -8,7 +8,8 @@ update: one gradient step of model and policy on a batch of 256 sub-trajectories
 ``--official-src``: the ``tdmpc2/`` folder of a checkout of github.com/nicklashansen/tdmpc2, run
 unmodified by ``official_tdmpc2_harness.py`` under ``--official-python`` (a venv with torch
 2.13.0 and tensordict 0.12.4, which this project does not install; newer tensordict breaks the
-official code). Ours is measured before and after it, so a machine busy with something else shows.
+official code). The official code runs ``--official-rounds`` times, each run between two
+measurements of ours and compared with their mean: this machine's speed drifts by 1.4x in minutes.
 ``--compile`` adds a row for the GPU path (``compile=true``: torch.compile, the plan as a CUDA graph
 on CUDA), timed after its compilation. On the CPU every size also gets a ``floor`` row: the matrix
 products that our plan and update perform (recorded from one call each, forward and backward),
@@ -94,9 +95,13 @@ def measure(agent, work: dict, repeats: int, device: str, floor: dict | None, wa
 
 
 def measure_official(source: str, python: str, model_size: int) -> dict[str, float]:
+    from agents.common.allocator import MMAP_THRESHOLD, TRIM_THRESHOLD
+
     harness = os.path.join(os.path.dirname(__file__), "official_tdmpc2_harness.py")
-    out = subprocess.run([python, harness, source, str(model_size)], capture_output=True, text=True,
-                         check=True).stdout
+    # the allocator settings of ours (allocator.py), through glibc's environment variables
+    env = dict(os.environ, MALLOC_MMAP_THRESHOLD_=str(MMAP_THRESHOLD), MALLOC_TRIM_THRESHOLD_=str(TRIM_THRESHOLD))
+    out = subprocess.run([python, harness, source, str(model_size)], capture_output=True, text=True, check=True,
+                         env=env).stdout
     values = {}
     for line in out.splitlines():
         parts = line.split()
@@ -108,10 +113,10 @@ def measure_official(source: str, python: str, model_size: int) -> dict[str, flo
 def table(model_size: int, args) -> None:
     agent, work = _work(model_size, args.device)
     floor = floors(work) if args.device == "cpu" else None
-    rows = [("ours (before)", measure(agent, work, args.repeats, args.device, floor))]
-    if args.official_src:
-        rows.append(("official", measure_official(args.official_src, args.official_python, model_size)))
-        rows.append(("ours (after)", measure(agent, work, args.repeats, args.device, floor)))
+    rows = [("ours (1)", measure(agent, work, args.repeats, args.device, floor))]
+    for i in range(1, args.official_rounds + 1 if args.official_src else 1):  # ours, official, ours, official, ...
+        rows.append((f"official ({i})", measure_official(args.official_src, args.official_python, model_size)))
+        rows.append((f"ours ({i + 1})", measure(agent, work, args.repeats, args.device, floor)))
     if args.compile:
         compiled_agent, compiled_work = _work(model_size, args.device, compile_=True)
         rows.append(("ours compiled", measure(compiled_agent, compiled_work, args.repeats, args.device, floor, 4)))
@@ -126,11 +131,13 @@ def table(model_size: int, args) -> None:
     if args.compile:
         print(f"compiled: its first 4 calls (compilation) took {named['ours compiled']['plan_warmup_s']:.0f} s (plan) "
               f"and {named['ours compiled']['update_warmup_s']:.0f} s (update)")
-    if args.official_src:
-        ours = {k: (named["ours (before)"][k] + named["ours (after)"][k]) / 2 for k in ("plan_ms", "update_ms")}
-        print(f"speed-up over official (against the mean of ours before and after it): plan "
-              f"{named['official']['plan_ms'] / ours['plan_ms']:.2f}x, update "
-              f"{named['official']['update_ms'] / ours['update_ms']:.2f}x")
+    if args.official_src:  # each official run against the mean of ours just before and just after it
+        for k in ("plan", "update"):
+            ratios = [named[f"official ({i})"][f"{k}_ms"] * 2 / (named[f"ours ({i})"][f"{k}_ms"]
+                                                               + named[f"ours ({i + 1})"][f"{k}_ms"])
+                      for i in range(1, args.official_rounds + 1)]
+            print(f"speed-up over official, {k}: median {statistics.median(ratios):.2f}x of "
+                  f"{', '.join(f'{r:.2f}x' for r in ratios)} (each official run against ours before and after it)")
     if floor:
         print(f"floor: {floor['plan'][1]:.2f} and {floor['update'][1]:.2f} GFLOP, at "
               f"{floor['plan'][1] / named['floor (matmuls)']['plan_ms'] * 1000:.0f} and "
@@ -148,8 +155,13 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=8)
     parser.add_argument("--device", default="cpu", help="our agent's device (the official harness runs on the CPU)")
     parser.add_argument("--compile", action="store_true", help="also time the compiled path (compile=true)")
+    parser.add_argument("--official-rounds", type=int, default=3,
+                        help="official runs, each between two measurements of ours (the machine drifts)")
     args = parser.parse_args()
+    from agents.common.allocator import keep_freed_memory
+
     torch.set_num_threads(2)
+    keep_freed_memory()  # as a training job does (platform/run.py)
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, load {os.getloadavg()[0]:.2f}, "
           f"device {args.device}")
     for model_size in args.model_size:

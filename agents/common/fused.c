@@ -1,0 +1,164 @@
+/* CPU kernels built and loaded by fused.py. forward and backward: a linear layer's bias, LayerNorm,
+ * its affine map and Mish in one pass over each row, what every hidden layer of TD-MPC2 does after
+ * its matrix product; two_hot_decode: a reward or Q prediction from its logits. In torch these are ~9 elementwise passes and as many allocations; here a row stays in
+ * L1 throughout, and the matrix product is a plain one (no pass to copy its bias into its output).
+ *
+ * x: (rows, dim), row-major, the product without its bias; lbias (the linear layer's bias), gain and
+ * bias: one (dim) vector per member, member = row / rows_per_member (one network: rows_per_member =
+ * rows). v = x + lbias; h = LayerNorm(v) gain + bias; Mish(h) = h tanh(softplus(h)) = h n / (n + 2)
+ * with n = e (e + 2), e = exp(min(h, 20)), as in nets.Mish. */
+#include <math.h>
+#include <stdint.h>
+#include <string.h>
+#include <omp.h>
+
+#define EPS 1e-5f
+#define PARALLEL_MIN 32768  /* elements: below this one thread is faster than waking another */
+
+/* exp(x) for x <= 20 to ~2 ulp, branch-free so loops of it vectorise: 2^k exp(r), |r| <= ln2 / 2. */
+static inline float exp_capped(float x) {
+    x = x < -87.0f ? -87.0f : x;  /* exp underflows to 0 below; a ternary, not fmaxf, so it vectorises */
+    float k = fmaf(x, 1.44269504f, 12582912.0f) - 12582912.0f;  /* round to nearest: adding 1.5 * 2^23 drops the fraction */
+    float r = fmaf(k, -0.693145752f, x);
+    r = fmaf(k, -1.42860677e-6f, r);
+    /* Cephes' expf polynomial, evaluated in Estrin's order: a shorter dependency chain than Horner's */
+    float r2 = r * r;
+    float p01 = fmaf(1.66666657e-1f, r, 5.0e-1f), p23 = fmaf(8.33345205e-3f, r, 4.16657962e-2f);
+    float p45 = fmaf(1.98756912e-4f, r, 1.39819994e-3f);
+    float p = fmaf(fmaf(p45, r2, p23), r2, p01);
+    p = fmaf(p, r2, r) + 1.0f;
+    int32_t bits = ((int32_t)k + 127) << 23;
+    float scale;
+    memcpy(&scale, &bits, sizeof scale);
+    return p * scale;
+}
+
+/* tanh(softplus(h)) = n / (n + 2), n = e (e + 2), e = exp(min(h, 20)); e is returned too. */
+static inline float tanh_softplus(float h, float *e) {
+    *e = exp_capped(h < 20.0f ? h : 20.0f);
+    float n = *e * (*e + 2.0f);
+    return n / (n + 2.0f);
+}
+
+/* A row of the layer's input, v = (x + l) keep (keep: the dropout multiplier, or NULL for none), into
+ * v: the loops after it read one array, so they vectorise. */
+static inline void load_row(const float *x, const float *l, const float *keep, float *v, int dim) {
+    if (keep) {
+#pragma omp simd
+        for (int j = 0; j < dim; j++) v[j] = (x[j] + l[j]) * keep[j];
+    } else {
+#pragma omp simd
+        for (int j = 0; j < dim; j++) v[j] = x[j] + l[j];
+    }
+}
+
+/* A row's sum of (v - shift) or of its square, as four sums over its quarters, each one vector wide:
+ * a single running sum would wait on every add's latency (~3x slower on a row in L1). */
+static inline float row_sum(const float *v, int dim, float shift, int square) {
+    int q = dim / 4;
+    float s0 = 0.0f, s1 = 0.0f, s2 = 0.0f, s3 = 0.0f;
+#pragma omp simd reduction(+ : s0, s1, s2, s3)
+    for (int j = 0; j < q; j++) {
+        float a = v[j] - shift, b = v[j + q] - shift, c = v[j + 2 * q] - shift, d = v[j + 3 * q] - shift;
+        s0 += square ? a * a : a, s1 += square ? b * b : b, s2 += square ? c * c : c, s3 += square ? d * d : d;
+    }
+    for (int j = 4 * q; j < dim; j++) s0 += square ? (v[j] - shift) * (v[j] - shift) : v[j] - shift;
+    return (s0 + s1) + (s2 + s3);
+}
+
+static inline void row_moments(const float *v, int dim, float *mean, float *rstd) {
+    float m = row_sum(v, dim, 0.0f, 0) / dim;
+    *mean = m;
+    *rstd = 1.0f / sqrtf(row_sum(v, dim, m, 1) / dim + EPS);
+}
+
+/* y = Mish(LayerNorm((x + lbias) keep) gain + bias), keep (rows x dim) the dropout multiplier or NULL;
+ * y may be x. mean and rstd (rows) are written for the backward pass, and so is slope = dMish/dh
+ * (rows x dim) unless it is NULL (no gradient needed): the backward then needs no exp and no division. */
+void forward(const float *x, const float *lbias, const float *keep, const float *gain, const float *bias,
+             float *y, float *mean, float *rstd, float *slope, int64_t rows, int dim, int64_t rows_per_member) {
+#pragma omp parallel for schedule(static) if (rows * dim >= PARALLEL_MIN)
+    for (int64_t i = 0; i < rows; i++) {
+        int64_t k = (i / rows_per_member) * dim;
+        const float *g = gain + k, *b = bias + k;
+        float v[dim], *yi = y + i * dim, m, s;
+        load_row(x + i * dim, lbias + k, keep ? keep + i * dim : NULL, v, dim);
+        row_moments(v, dim, &m, &s);
+        mean[i] = m, rstd[i] = s;
+        if (slope == NULL) {
+#pragma omp simd
+            for (int j = 0; j < dim; j++) {
+                float h = fmaf((v[j] - m) * s, g[j], b[j]), e;
+                yi[j] = h * tanh_softplus(h, &e);
+            }
+        } else {
+            float *si = slope + i * dim;
+#pragma omp simd
+            for (int j = 0; j < dim; j++) {
+                /* dMish/dh = t + h (1 - t^2) sigmoid(h), sigmoid(h) = e / (e + 1) */
+                float h = fmaf((v[j] - m) * s, g[j], b[j]), e, t = tanh_softplus(h, &e);
+                yi[j] = h * t;
+                si[j] = fmaf(h * (1.0f - t * t), e / (e + 1.0f), t);
+            }
+        }
+    }
+}
+
+/* From dy and the forward's slope: dx (= d lbias per row, keep applied), and each of at most
+ * `threads` threads' sums of d lbias, d gain and d bias (threads x members x dim, zeroed and summed
+ * over threads by the caller). */
+void backward(const float *x, const float *lbias, const float *keep, const float *gain, const float *mean,
+              const float *rstd, const float *slope, const float *dy, float *dx, float *dlbias, float *dgain,
+              float *dbias, int64_t rows, int dim, int64_t rows_per_member, int64_t members, int threads) {
+#pragma omp parallel num_threads(threads) if (rows * dim >= PARALLEL_MIN)
+    {
+        int64_t slice = (int64_t)omp_get_thread_num() * members * dim;
+#pragma omp for schedule(static)
+        for (int64_t i = 0; i < rows; i++) {
+            int64_t k = (i / rows_per_member) * dim;
+            const float *g = gain + k, *dyi = dy + i * dim, *si = slope + i * dim, *ki = keep ? keep + i * dim : NULL;
+            float *dxi = dx + i * dim, *dl = dlbias + slice + k, *dg = dgain + slice + k, *db = dbias + slice + k;
+            float v[dim], m = mean[i], s = rstd[i], sum_d = 0.0f, sum_dx = 0.0f;
+            load_row(x + i * dim, lbias + k, ki, v, dim);
+#pragma omp simd reduction(+ : sum_d, sum_dx)
+            for (int j = 0; j < dim; j++) {
+                float xhat = (v[j] - m) * s, dh = dyi[j] * si[j];
+                dg[j] += dh * xhat;
+                db[j] += dh;
+                float dxhat = dh * g[j];
+                dxi[j] = dxhat;
+                sum_d += dxhat;
+                sum_dx += dxhat * xhat;
+            }
+            float mean_d = sum_d / dim, mean_dx = sum_dx / dim;
+#pragma omp simd
+            for (int j = 0; j < dim; j++) dxi[j] = s * (dxi[j] - mean_d - (v[j] - m) * s * mean_dx);
+            if (ki) {
+#pragma omp simd
+                for (int j = 0; j < dim; j++) dxi[j] *= ki[j];
+            }
+#pragma omp simd
+            for (int j = 0; j < dim; j++) dl[j] += dxi[j];
+        }
+    }
+}
+
+/* Two-hot decoding (math.TwoHot.decode) without a gradient: out = symexp(sum_j softmax(logits)_j bin_j)
+ * per row of `bins` logits, with bin_j = vmin + j step. */
+void two_hot_decode(const float *logits, float *out, int64_t rows, int bins, float vmin, float step) {
+#pragma omp parallel for schedule(static) if (rows * bins >= PARALLEL_MIN)
+    for (int64_t i = 0; i < rows; i++) {
+        const float *row = logits + i * bins;
+        float top = row[0], total = 0.0f, weighted = 0.0f;
+#pragma omp simd reduction(max : top)
+        for (int j = 0; j < bins; j++) top = row[j] > top ? row[j] : top;
+#pragma omp simd reduction(+ : total, weighted)
+        for (int j = 0; j < bins; j++) {
+            float e = exp_capped(row[j] - top);
+            total += e;
+            weighted += e * (float)j;
+        }
+        float x = fmaf(step, weighted / total, vmin);
+        out[i] = copysignf(expm1f(fabsf(x)), x);
+    }
+}
