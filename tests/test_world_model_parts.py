@@ -120,7 +120,8 @@ def test_fused_layer_norm_mish_matches_the_torch_ops_in_value_and_gradient(monke
                 block.norm.weight.uniform_(-15, 15)
                 block.norm.bias.normal_(0, 2)
         x = torch.randn(3, 100, 43)
-        grad = torch.randn(len(kwargs.get("members", range(members or 0))) or 1, 3, 100, 8).squeeze(0)
+        lead = (2,) if kwargs else (members,) if members else ()  # the members the output holds
+        grad = torch.randn(*lead, 3, 100, 8)
         ours = _forward_backward(net, x, grad, **kwargs)
         with monkeypatch.context() as patch:
             patch.setattr(fused, "usable", lambda x: False)

@@ -1,12 +1,15 @@
-/* CPU kernels built and loaded by fused.py. forward and backward: a linear layer's bias, LayerNorm,
- * its affine map and Mish in one pass over each row, what every hidden layer of TD-MPC2 does after
- * its matrix product; two_hot_decode: a reward or Q prediction from its logits. In torch these are ~9 elementwise passes and as many allocations; here a row stays in
- * L1 throughout, and the matrix product is a plain one (no pass to copy its bias into its output).
+/* CPU kernels built and loaded by fused.py.
  *
+ * forward and backward: a linear layer's bias, the dropout mask, LayerNorm, its affine map and Mish
+ * in one pass over each row, what every hidden layer of TD-MPC2 does after its matrix product. In
+ * torch these are ~9 elementwise passes and as many allocations; here a row stays in L1 throughout,
+ * and the matrix product is a plain one (no pass to copy its bias into its output).
  * x: (rows, dim), row-major, the product without its bias; lbias (the linear layer's bias), gain and
  * bias: one (dim) vector per member, member = row / rows_per_member (one network: rows_per_member =
- * rows). v = x + lbias; h = LayerNorm(v) gain + bias; Mish(h) = h tanh(softplus(h)) = h n / (n + 2)
- * with n = e (e + 2), e = exp(min(h, 20)), as in nets.Mish. */
+ * rows). v = (x + lbias) keep; h = LayerNorm(v) gain + bias; Mish(h) = h tanh(softplus(h)) =
+ * h n / (n + 2) with n = e (e + 2), e = exp(min(h, 20)), as in nets.Mish.
+ *
+ * two_hot_decode: a reward or Q prediction from its two-hot logits (math.TwoHot.decode). */
 #include <math.h>
 #include <stdint.h>
 #include <string.h>

@@ -112,15 +112,17 @@ class Linear(nn.Module):
         self.weight = nn.Parameter(weight)
         self.bias = nn.Parameter(torch.zeros((out_dim,) if members is None else (members, 1, out_dim)))
 
-    def forward(self, x: torch.Tensor, members: torch.Tensor | None = None, detach: bool = False,
-                add_bias: bool = True) -> torch.Tensor:
-        """``add_bias=False``: x W^T alone, for a caller that adds the bias itself (Block)."""
-        weight, bias = _params(self, members, detach)
+    def forward(self, x: torch.Tensor, members: torch.Tensor | None = None, detach: bool = False) -> torch.Tensor:
+        return self.product(x, *_params(self, members, detach))
+
+    def product(self, x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None = None) -> torch.Tensor:
+        """x W^T + b with the weight and bias ``_params`` gave; without a bias for a caller that adds
+        it itself (Block)."""
         if self.members is None:
-            return F.linear(x, weight, bias if add_bias else None)
+            return F.linear(x, weight, bias)
         if x.dim() == 2:
             x = x.unsqueeze(0).expand(weight.shape[0], -1, -1)
-        return torch.baddbmm(bias, x, weight) if add_bias else torch.bmm(x, weight)
+        return torch.bmm(x, weight) if bias is None else torch.baddbmm(bias, x, weight)
 
 
 class LayerNorm(nn.Module):
@@ -164,10 +166,10 @@ class Block(nn.Module):
         return self.act(x)
 
     def _fused(self, x: torch.Tensor, members: torch.Tensor | None, detach: bool) -> torch.Tensor:
-        x = self.linear(x, members, detach, add_bias=False)
+        weight, lbias = _params(self.linear, members, detach)
+        x = self.linear.product(x, weight)
         keep = self.dropout.mask(x) if self.dropout is not None and self.dropout.training else None
-        return fused.linear_bias_layer_norm_mish(x, _params(self.linear, members, detach)[1],
-                                                 *_params(self.norm, members, detach), keep,
+        return fused.linear_bias_layer_norm_mish(x, lbias, *_params(self.norm, members, detach), keep,
                                                  in_place=True)  # x: this block's own temporary
 
 
