@@ -158,6 +158,8 @@ def main() -> None:
     parser.add_argument("--official-rounds", type=int, default=3,
                         help="official runs, each between two measurements of ours (the machine drifts)")
     args = parser.parse_args()
+    if args.official_rounds < 1:
+        parser.error(f"--official-rounds must be at least 1, got {args.official_rounds}")
     from agents.common.allocator import keep_freed_memory
 
     torch.set_num_threads(2)
