@@ -15,7 +15,7 @@ import torch.nn.functional as F
 
 from agents.common.agent import WorldModelAgent, stream
 from agents.common.buffer import ReplayBuffer
-from agents.common.nets import mlp, soft_update
+from agents.common.nets import Pair, concat, mlp, soft_update
 from agents.common.obs import flatten_batch, obs_shapes
 from agents.common.planner import MPPI, MPPIConfig
 
@@ -43,10 +43,10 @@ class TDMPCModel(nn.Module):
         return self._encoder(obs)
 
     def next(self, z: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
-        return self._dynamics(torch.cat([z, a], dim=-1))
+        return self._dynamics(concat(z, a))
 
     def reward(self, z: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
-        return self._reward(torch.cat([z, a], dim=-1))
+        return self._reward(concat(z, a))
 
     def pi(self, z: torch.Tensor, std: float | None = None) -> tuple[torch.Tensor, None]:
         """tanh(pi(z)) plus Gaussian noise of `std` (default: the planner's), clipped to 0.3."""
@@ -57,8 +57,9 @@ class TDMPCModel(nn.Module):
         return mu, None
 
     def Q(self, z: torch.Tensor, a: torch.Tensor, reduce: str, detach: bool = False) -> torch.Tensor:
-        """``reduce``: "all" -> (2, ..., 1); "min" | "avg" of the twins -> (..., 1)."""
-        q = self._Qs(torch.cat([z, a], dim=-1), detach=detach)
+        """``reduce``: "all" -> (2, ..., 1); "min" | "avg" of the twins -> (..., 1). ``detach``: as
+        TD-MPC2's (the policy objective: a Pair, whose backward forms a's gradient alone)."""
+        q = self._Qs(Pair(z, a) if detach else torch.cat([z, a], dim=-1), detach=detach)
         if reduce == "all":
             return q
         return q.min(0).values if reduce == "min" else q.mean(0)

@@ -17,7 +17,7 @@ import torch.nn.functional as F
 from agents.common.agent import WorldModelAgent, stream
 from agents.common.buffer import ReplayBuffer
 from agents.common.math import TwoHot
-from agents.common.nets import SimNorm, maybe_compile, mlp, soft_update, squashed_gaussian
+from agents.common.nets import Pair, SimNorm, concat, maybe_compile, mlp, soft_update, squashed_gaussian
 from agents.common.obs import flatten_batch, obs_shapes
 from agents.common.planner import MPPI, MPPIConfig
 
@@ -86,10 +86,10 @@ class WorldModel(nn.Module):
         return self._encoder(obs)
 
     def next(self, z: torch.Tensor, a: torch.Tensor) -> torch.Tensor:
-        return self._dynamics(torch.cat([z, a], dim=-1))
+        return self._dynamics(concat(z, a))
 
     def reward(self, z: torch.Tensor, a: torch.Tensor, logits: bool = False) -> torch.Tensor:
-        out = self._reward(torch.cat([z, a], dim=-1))
+        out = self._reward(concat(z, a))
         return out if logits else self.two_hot.decode(out)
 
     def pi(self, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -101,13 +101,15 @@ class WorldModel(nn.Module):
     def Q(self, z: torch.Tensor, a: torch.Tensor, reduce: str, target: bool = False,
           detach: bool = False) -> torch.Tensor:
         """``reduce``: "all" -> (K, ..., bins) logits of every member; "avg" | "min" -> (..., 1), the
-        mean or minimum of two randomly chosen members (only those two are computed)."""
-        x = torch.cat([z, a], dim=-1)
+        mean or minimum of two randomly chosen members (only those two are computed). ``detach``
+        (the policy objective, on detached latents): z and a enter the first layer as a Pair, so
+        its backward forms the gradient of a's columns alone."""
+        x = Pair(z, a) if detach else torch.cat([z, a], dim=-1)
         net = self._target_Qs if target else self._Qs
         if reduce == "all":
             return net(x)
         # two random members; of two there is nothing to choose (and torch.compile fails on randperm(2))
-        members = torch.randperm(self.num_q, device=x.device)[:2] if self.num_q > 2 else None
+        members = torch.randperm(self.num_q, device=z.device)[:2] if self.num_q > 2 else None
         q = self.two_hot.decode(net(x, members, detach=detach))
         return q.mean(0) if reduce == "avg" else q.min(0).values
 

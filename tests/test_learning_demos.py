@@ -1,5 +1,5 @@
 """On the sparse-reward toy MoDem and DEMO³, from 10 expert demos, learn to reach the goal where
-TD-MPC2 alone never finds it: real runs through the platform into MLflow, seed 0."""
+TD-MPC2 alone rarely finds it: real runs through the platform into MLflow."""
 import pytest
 from mlflow.tracking import MlflowClient
 
@@ -8,14 +8,16 @@ from tests.helpers import sqlite_uri, start_platform
 pytestmark = pytest.mark.integration
 
 SPARSE_STEPS = 4000
-SPARSE_METHODS = ("tdmpc2", "modem", "demo3")
+EVAL_EPISODES = 30  # 10 left MoDem's evaluation noise (sd ~0.15) as large as the margin it is asked for
+# MoDem's evaluation varies most from seed to seed (0.23-0.63 over seeds 0-3), so it runs two seeds, pooled.
+SPARSE_RUNS = (("tdmpc2", 0), ("modem", 0), ("modem", 1), ("demo3", 0))
 DEMO_METHODS = ("modem", "demo3")
 
 
 @pytest.fixture(scope="module")
 def sparse_runs(tmp_path_factory):
-    """TD-MPC2, MoDem and DEMO³ on the sparse toy (reward 1 at the goal, else 0), 4,000 steps, seed 0,
-    one evaluation at the end; MoDem and DEMO³ from 10 expert demos, TD-MPC2 without."""
+    """TD-MPC2, MoDem and DEMO³ on the sparse toy (reward 1 at the goal, else 0), 4,000 steps, one
+    evaluation of 30 episodes at the end; MoDem and DEMO³ from 10 expert demos, TD-MPC2 without."""
     from platform.cli import compose
     from platform.demos import record
 
@@ -23,16 +25,21 @@ def sparse_runs(tmp_path_factory):
     uri = sqlite_uri(tmp / "mlflow.db")
     demos = tmp / "point_mass_sparse.h5"
     record(compose(["env=point_mass", "env.reward_mode=sparse"]), 10, demos, seed=0)
-    jobs = {m: start_platform(f"method={m}", "env=point_mass", "env.reward_mode=sparse", "budget=toy",
-                              f"budget.total_steps={SPARSE_STEPS}", f"budget.eval_every={SPARSE_STEPS}", "seed=0",
-                              "torch_threads=1", f"demos.path={demos}", f"tracking.uri={uri}",
-                              f"hydra.run.dir={tmp / m}", log=tmp / f"{m}.log")
-            for m in SPARSE_METHODS}
-    for method, job in jobs.items():
-        assert job.wait(timeout=2400) == 0, (tmp / f"{method}.log").read_text()[-3000:]
+    jobs = {(m, s): start_platform(f"method={m}", "env=point_mass", "env.reward_mode=sparse", "budget=toy",
+                                   f"budget.total_steps={SPARSE_STEPS}", f"budget.eval_every={SPARSE_STEPS}",
+                                   f"budget.eval_episodes={EVAL_EPISODES}", f"seed={s}", "torch_threads=1",
+                                   f"demos.path={demos}", f"tracking.uri={uri}", f"hydra.run.dir={tmp / f'{m}-{s}'}",
+                                   log=tmp / f"{m}-{s}.log")
+            for m, s in SPARSE_RUNS}
+    for (method, seed), job in jobs.items():
+        assert job.wait(timeout=2400) == 0, (tmp / f"{method}-{seed}.log").read_text()[-3000:]
     client = MlflowClient(uri)
     runs = client.search_runs([client.get_experiment_by_name("point_mass").experiment_id])
-    return client, {r.data.tags["method"]: r for r in runs}
+    by_method = {}
+    for run in runs:
+        by_method.setdefault(run.data.tags["method"], []).append(run)
+    assert sorted((m, len(r)) for m, r in by_method.items()) == [("demo3", 1), ("modem", 2), ("tdmpc2", 1)]
+    return client, by_method
 
 
 def seed_phase_success(client, run) -> float:
@@ -42,25 +49,26 @@ def seed_phase_success(client, run) -> float:
 
 def test_demonstrations_seed_the_replay_with_successes_that_random_seeding_does_not_find(sparse_runs):
     client, runs = sparse_runs
-    baseline = seed_phase_success(client, runs["tdmpc2"])  # uniform random actions for 500 steps
+    baseline = seed_phase_success(client, runs["tdmpc2"][0])  # uniform random actions for 500 steps
     assert baseline <= 0.1
     for method in DEMO_METHODS:
-        assert seed_phase_success(client, runs[method]) >= 0.5 + baseline, method  # the clone of the expert acts
+        for run in runs[method]:
+            assert seed_phase_success(client, run) >= 0.5 + baseline, method  # the clone of the expert acts
 
 
-# How much more often than TD-MPC2 each planner must reach the goal at 4,000 steps. MoDem is noisy
-# at this budget: 0.6, 0.4, 0.4, 0.3, 0.2, 0.2, 0.2 and once 0.0 over seeds and rounding (README,
-# Demonstrations); DEMO³ 0.7-1.0. TD-MPC2 stays at 0-0.1.
+# How much more often than TD-MPC2 each planner must reach the goal at 4,000 steps, over 30 evaluation
+# episodes (MoDem: the mean of its two seeds). Measured (README, Demonstrations): MoDem 0.23 / 0.63 /
+# 0.43 / 0.33 on seeds 0-3 (so 0.43 and 0.38 for the seed pairs), DEMO³ 0.7-1.0, TD-MPC2 0.03-0.13.
 MARGINS = {"modem": 0.2, "demo3": 0.3}
 
 
-def test_demonstrations_make_the_sparse_toy_solvable_where_tdmpc2_alone_finds_nothing(sparse_runs):
+def test_demonstrations_make_the_sparse_toy_solvable_where_tdmpc2_alone_rarely_finds_it(sparse_runs):
     """The planner's own evaluation, not the clone, against TD-MPC2's without demos."""
     client, runs = sparse_runs
-    final = {m: client.get_metric_history(runs[m].info.run_id, "eval/success_once") for m in SPARSE_METHODS}
-    assert all([p.step for p in history] == [SPARSE_STEPS] for history in final.values())
-    baseline = final["tdmpc2"][-1].value
-    assert baseline <= 0.1
+    final = {m: [client.get_metric_history(r.info.run_id, "eval/success_once") for r in rs] for m, rs in runs.items()}
+    assert all([p.step for p in history] == [SPARSE_STEPS] for histories in final.values() for history in histories)
+    baseline = final["tdmpc2"][0][-1].value
+    assert baseline <= 0.2
     for method in DEMO_METHODS:
-        assert final[method][-1].value >= baseline + MARGINS[method] - 1e-9, (method, final[method][-1].value,
-                                                                            baseline)
+        success = sum(history[-1].value for history in final[method]) / len(final[method])
+        assert success >= baseline + MARGINS[method] - 1e-9, (method, success, baseline)

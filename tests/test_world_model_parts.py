@@ -3,12 +3,13 @@ import gymnasium as gym
 import numpy as np
 import pytest
 import torch
+import torch.nn as nn
 from omegaconf import OmegaConf
 
 from agents.common.buffer import ReplayBuffer
 from agents.common.math import TwoHot, symexp, symlog
 from agents.common import fused
-from agents.common.nets import Dropout, Mish, SimNorm, mlp, param_count, soft_update
+from agents.common.nets import Dropout, Mish, Pair, SimNorm, concat, mlp, param_count, soft_update
 from agents.common.planner import MPPI, MPPIConfig
 
 OBS = gym.spaces.Dict({"state": gym.spaces.Box(-np.inf, np.inf, (43,), np.float32)})
@@ -137,6 +138,68 @@ def test_fused_layer_norm_mish_matches_the_torch_ops_in_value_and_gradient(monke
             net.eval()
             with torch.no_grad():
                 assert not torch.allclose(net(x), ours[0]), "dropout was active in training"
+
+
+def test_fused_layer_norm_simnorm_matches_the_torch_ops_where_no_gradient_is_taken(monkeypatch):
+    """A latent's output layer (the linear bias, LayerNorm, SimNorm) as one kernel in planning, on
+    per-row inputs and on a shared latent with per-row actions (``concat``'s pair); with a gradient
+    to take it stays on the torch ops, whose gradient reaches the input."""
+    torch.manual_seed(0)
+    net = mlp(43 + 7, [64], 8 * 17, out_act=SimNorm(8))  # 17 groups: an odd count, past a vector's width
+    with torch.no_grad():
+        out = net.layers[-1]
+        out.linear.bias.normal_(0, 1)
+        out.norm.weight.uniform_(-15, 15)
+        out.norm.bias.normal_(0, 2)
+    z, a = torch.randn(1, 43), torch.rand(300, 7) * 2 - 1
+    for x in (torch.randn(3, 100, 50), concat(z, a)):
+        with torch.no_grad():
+            ours = net(x)
+            with monkeypatch.context() as patch:
+                patch.setattr(fused, "usable", lambda x: False)
+                reference = net(x if isinstance(x, torch.Tensor) else torch.cat([z.expand(300, -1), a], -1))
+        assert ours.shape == reference.shape
+        torch.testing.assert_close(ours, reference, rtol=1e-5, atol=1e-6)
+        torch.testing.assert_close(ours.reshape(-1, 17, 8).sum(-1), torch.ones(ours.numel() // 136, 17))
+    x = torch.randn(5, 50, requires_grad=True)
+    with_gradient = net(x)
+    with torch.no_grad():
+        torch.testing.assert_close(with_gradient.detach(), net(x), rtol=1e-5, atol=1e-6)
+    with_gradient.pow(2).sum().backward()
+    assert x.grad.abs().sum() > 0
+
+
+@pytest.mark.parametrize("kind", ["fused ensemble with dropout", "torch-ops ensemble", "fused network"])
+def test_a_latent_action_pair_is_the_concatenation_in_value_and_gradient(kind):
+    """(z, a) into a first layer (the policy objective's Q) multiplies each part by its own columns:
+    the values and the gradients of z, a and the weights must be the concatenation's."""
+    torch.manual_seed(0)
+    net = {"fused ensemble with dropout": lambda: mlp(20 + 7, [64, 64], 11, members=5, dropout=0.3),
+           "torch-ops ensemble": lambda: mlp(20 + 7, [64], 1, act=nn.ELU, norm=False, members=2),
+           "fused network": lambda: mlp(20 + 7, [64, 64], 11)}[kind]()
+    members = torch.tensor([3, 1]) if "dropout" in kind else None
+    z, a = torch.randn(3, 40, 20), torch.rand(3, 40, 7) * 2 - 1
+    results = []
+    for pair in (False, True):
+        net.zero_grad()
+        zg, ag = z.clone().requires_grad_(), a.clone().requires_grad_()
+        torch.manual_seed(1)  # the same dropout masks
+        out = net(Pair(zg, ag) if pair else torch.cat([zg, ag], -1), members)
+        out.pow(2).sum().backward()
+        results.append([out, zg.grad, ag.grad, *(p.grad for p in net.parameters())])
+    for ours, reference in zip(*results):
+        torch.testing.assert_close(ours, reference, rtol=1e-4, atol=1e-5 * float(reference.abs().max()))
+
+
+def test_concat_keeps_a_shared_latent_apart_and_refuses_shapes_that_do_not_match():
+    z, a = torch.randn(1, 4), torch.randn(6, 2)
+    assert concat(z.expand(6, -1), a).shape == (6, 6)
+    pair = concat(z, a)
+    assert isinstance(pair, Pair) and pair.shared and pair.z is z and pair.a is a
+    with pytest.raises(ValueError, match="must match a's rows or be one row"):
+        concat(torch.randn(3, 4), a)
+    with pytest.raises(ValueError, match="an ensemble layer takes a .* pair only with a latent per action"):
+        mlp(6, [8], 1, members=2)(concat(z, a))
 
 
 def test_fused_layer_norm_mish_keeps_a_nan_row_to_itself():
@@ -427,19 +490,21 @@ def test_the_seed_phase_ends_with_seed_steps_updates_at_once(name):
     assert len(calls) == 31  # then one per step
 
 
+@pytest.mark.parametrize("shared_start", [False, True])
 @pytest.mark.parametrize("name", ["tdmpc2", "tdmpc"])
-def test_the_planner_values_sequences_as_a_step_by_step_rollout_does(name):
-    """The planner rolls out the latents first and rewards every step in one call; the returns
-    must be those of the plain loop (reward, then next, step by step), on fixed inputs."""
+def test_the_planner_values_sequences_as_a_step_by_step_rollout_does(name, shared_start):
+    """The planner rolls out the latents first and rewards the steps in two calls; the returns must
+    be those of the plain loop (reward, then next, step by step), on fixed inputs. ``shared_start``:
+    the search's one starting latent for every sequence, whose first layers multiply it once."""
     from agents import make_agent
 
     agent = make_agent(name, OBS, ACTIONS, method_params(name, model_size=1), seed=0)
     model, planner = agent.model, agent.planner
     generator = torch.Generator().manual_seed(0)
-    z = model.encode(torch.randn(32, 43, generator=generator))
+    z = model.encode(torch.randn(1 if shared_start else 32, 43, generator=generator))
     actions = torch.rand(3, 32, 7, generator=generator) * 2 - 1
     with torch.no_grad():
-        expected, latent, weight = 0.0, z, 1.0
+        expected, latent, weight = 0.0, z.expand(32, -1), 1.0
         for t in range(3):
             expected = expected + weight * model.reward(latent, actions[t])
             latent = model.next(latent, actions[t])

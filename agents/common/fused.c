@@ -9,6 +9,9 @@
  * rows). v = (x + lbias) keep; h = LayerNorm(v) gain + bias; Mish(h) = h tanh(softplus(h)) =
  * h n / (n + 2) with n = e (e + 2), e = exp(min(h, 20)), as in nets.Mish.
  *
+ * layer_norm_simnorm: the same for a latent's output layer, LayerNorm then SimNorm (a softmax over
+ * each group of units), without a gradient (planning, TD targets).
+ *
  * two_hot_decode: a reward or Q prediction from its two-hot logits (math.TwoHot.decode). */
 #include <math.h>
 #include <stdint.h>
@@ -143,6 +146,42 @@ void backward(const float *x, const float *lbias, const float *keep, const float
 #pragma omp simd
             for (int j = 0; j < dim; j++) dl[j] += dxi[j];
         }
+    }
+}
+
+/* A softmax over each run of `group` values of v (dim of them, overwritten) into y. Each group is
+ * shifted by its max; one vector loop of exp over the row does the costly part. */
+static inline void softmax_groups(float *v, float *y, int dim, int group) {
+    for (int start = 0; start < dim; start += group) {
+        float top = v[start];
+        for (int j = start + 1; j < start + group; j++) top = v[j] > top ? v[j] : top;
+        for (int j = start; j < start + group; j++) v[j] -= top;
+    }
+#pragma omp simd
+    for (int j = 0; j < dim; j++) v[j] = exp_capped(v[j]);
+    for (int start = 0; start < dim; start += group) {
+        float total = 0.0f;
+        for (int j = start; j < start + group; j++) total += v[j];
+        float scale = 1.0f / total;
+        for (int j = start; j < start + group; j++) y[j] = v[j] * scale;
+    }
+}
+
+/* y = SimNorm(LayerNorm(x + lbias) gain + bias), a softmax over each run of `group` units; y may be x.
+ * One network (no ensemble), no gradient. */
+void layer_norm_simnorm(const float *x, const float *lbias, const float *gain, const float *bias, float *y,
+                        int64_t rows, int dim, int group) {
+#pragma omp parallel for schedule(static) if (rows * dim >= PARALLEL_MIN)
+    for (int64_t i = 0; i < rows; i++) {
+        float v[dim], m, s;
+        load_row(x + i * dim, lbias, NULL, v, dim);
+        row_moments(v, dim, &m, &s);
+#pragma omp simd
+        for (int j = 0; j < dim; j++) v[j] = fmaf((v[j] - m) * s, gain[j], bias[j]);
+        if (group == 8)  /* TD-MPC2's: a constant group, whose loops the compiler unrolls */
+            softmax_groups(v, y + i * dim, dim, 8);
+        else
+            softmax_groups(v, y + i * dim, dim, group);
     }
 }
 

@@ -1,5 +1,6 @@
 """Fused CPU kernels (``fused.c``): a hidden layer's bias, dropout mask, LayerNorm, its gain and
-bias, and Mish in one pass after a bias-free matrix product; two-hot decoding in one pass.
+bias, and Mish in one pass after a bias-free matrix product; a latent's output layer (bias,
+LayerNorm, SimNorm) likewise where no gradient is taken; two-hot decoding in one pass.
 
 Every hidden layer of TD-MPC2 ends in the first; in torch they are ~9 elementwise passes and
 allocations (the bias copied into the product's output among them), which on a CPU cost about a
@@ -59,6 +60,7 @@ def library() -> ctypes.CDLL | None:
     floats, i64 = ctypes.c_void_p, ctypes.c_int64
     lib.forward.argtypes = [floats] * 9 + [i64, ctypes.c_int, i64]
     lib.backward.argtypes = [floats] * 12 + [i64, ctypes.c_int, i64, i64, ctypes.c_int]
+    lib.layer_norm_simnorm.argtypes = [floats] * 5 + [i64, ctypes.c_int, ctypes.c_int]
     lib.two_hot_decode.argtypes = [floats] * 2 + [i64, ctypes.c_int, ctypes.c_float, ctypes.c_float]
     return lib
 
@@ -185,6 +187,18 @@ def linear_bias_layer_norm_mish(x: torch.Tensor, lbias: torch.Tensor, gain: torc
     if grad:
         return _LayerNormMish.apply(x, lbias, gain, bias, keep)
     return _forward(x, lbias, keep, gain, bias, None, x if in_place else None)[0]
+
+
+def linear_bias_layer_norm_simnorm(x: torch.Tensor, lbias: torch.Tensor, gain: torch.Tensor, bias: torch.Tensor,
+                                   group: int) -> torch.Tensor:
+    """SimNorm(LayerNorm(x + lbias) gain + bias) over the last dim, a softmax over each ``group``
+    units, written over ``x`` (a matrix product without its bias, the caller's own temporary). One
+    network; no gradient (planning, TD targets); needs ``usable(x)``, so never inside a compiled graph."""
+    x = x.contiguous()
+    dim = x.shape[-1]
+    library().layer_norm_simnorm(*map(_pointer, (x, lbias.contiguous(), gain.contiguous(), bias.contiguous(), x)),
+                                 x.numel() // dim, dim, group)
+    return x
 
 
 def two_hot_decode(logits: torch.Tensor, vmin: float, step: float) -> torch.Tensor:

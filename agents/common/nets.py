@@ -3,6 +3,7 @@ member dimension (batched matmuls, one call for all members, any subset of membe
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import torch
 import torch.nn as nn
@@ -94,10 +95,36 @@ def _params(layer: nn.Module, members: torch.Tensor | None, detach: bool):
     return (weight.detach(), bias.detach()) if detach else (weight, bias)
 
 
+class Pair(NamedTuple):
+    """A network's input [z, a] kept as its two parts: the first layer multiplies each by its own
+    columns of the weight. z has a's rows, or one row for all of them (``shared``)."""
+    z: torch.Tensor
+    a: torch.Tensor
+
+    @property
+    def shared(self) -> bool:
+        return self.z.shape[:-1] != self.a.shape[:-1]
+
+    def flat(self) -> "Pair":
+        return Pair(self.z.reshape(-1, self.z.shape[-1]), self.a.reshape(-1, self.a.shape[-1]))
+
+
+def concat(z: torch.Tensor, a: torch.Tensor) -> torch.Tensor | Pair:
+    """[z, a] along the last dim, or, where z is one row shared by all of a's rows (the search's
+    starting latent beside 512 sampled actions), the Pair: the first layer then multiplies z once,
+    not once per row (Linear.fold)."""
+    if z.shape[:-1] == a.shape[:-1]:
+        return torch.cat([z, a], dim=-1)
+    if z.shape[:-1].numel() != 1:
+        raise ValueError(f"latents {tuple(z.shape)} and actions {tuple(a.shape)}: z must match a's rows or be one row")
+    return Pair(z, a)
+
+
 class Linear(nn.Module):
     """y = x W^T + b for one network, or for `members` networks at once. An ensemble layer takes a
     shared (N, in) input or a per-member (K, N, in) one and returns (K, N, out); ``members`` (indices)
-    picks a subset. Weights: truncated normal (std 0.02), biases zero."""
+    picks a subset. The input may be a Pair (``fold``, ``product``). Weights: truncated normal (std
+    0.02), biases zero."""
 
     def __init__(self, in_dim: int, out_dim: int, members: int | None = None, init: str = "trunc_normal"):
         super().__init__()
@@ -112,12 +139,30 @@ class Linear(nn.Module):
         self.weight = nn.Parameter(weight)
         self.bias = nn.Parameter(torch.zeros((out_dim,) if members is None else (members, 1, out_dim)))
 
-    def forward(self, x: torch.Tensor, members: torch.Tensor | None = None, detach: bool = False) -> torch.Tensor:
-        return self.product(x, *_params(self, members, detach))
+    def forward(self, x, members: torch.Tensor | None = None, detach: bool = False) -> torch.Tensor:
+        return self.product(*self.fold(x, *_params(self, members, detach)))
 
-    def product(self, x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None = None) -> torch.Tensor:
+    def fold(self, x, weight: torch.Tensor, bias: torch.Tensor):
+        """(x, weight, bias) of the product; for a shared Pair: a, a's columns of the weight, and the
+        bias plus z's share of the product, z W_z^T, computed once for every row."""
+        if not (isinstance(x, Pair) and x.shared):
+            return x, weight, bias
+        if self.members is not None:
+            raise ValueError("an ensemble layer takes a (latent, action) pair only with a latent per action")
+        w_z, w_a = weight.split([x.z.shape[-1], x.a.shape[-1]], dim=1)
+        return x.a, w_a, F.linear(x.z.reshape(1, -1), w_z, bias).reshape(-1)
+
+    def product(self, x, weight: torch.Tensor, bias: torch.Tensor | None = None) -> torch.Tensor:
         """x W^T + b with the weight and bias ``_params`` gave; without a bias for a caller that adds
-        it itself (Block)."""
+        it itself (Block). A Pair of equal rows (the policy objective's Q, whose gradient is a's
+        alone): z's product, then a's added to it, so autograd forms no gradient for z's columns."""
+        if isinstance(x, Pair):
+            w_z, w_a = weight.split([x.z.shape[-1], x.a.shape[-1]], dim=1)
+            partial, a = self.product(x.z, w_z, bias), x.a
+            if self.members is None:
+                flat = torch.addmm(partial.reshape(-1, partial.shape[-1]), a.reshape(-1, a.shape[-1]), w_a.t())
+                return flat.view_as(partial)
+            return torch.baddbmm(partial, a.unsqueeze(0).expand(w_a.shape[0], -1, -1) if a.dim() == 2 else a, w_a)
         if self.members is None:
             return F.linear(x, weight, bias)
         if x.dim() == 2:
@@ -144,7 +189,8 @@ class LayerNorm(nn.Module):
 class Block(nn.Module):
     """Linear -> [Dropout] -> LayerNorm -> activation: every hidden layer of TD-MPC2. On the CPU the
     linear layer's bias, the dropout mask, LayerNorm and Mish run as one fused pass after a
-    bias-free matrix product (fused.py)."""
+    bias-free matrix product (fused.py); so do the bias, LayerNorm and SimNorm of a latent's output
+    layer where no gradient is taken."""
 
     def __init__(self, in_dim: int, out_dim: int, act: nn.Module, dropout: float = 0.0, members: int | None = None,
                  norm: bool = True, init: str = "trunc_normal"):
@@ -154,23 +200,25 @@ class Block(nn.Module):
         self.norm = LayerNorm(out_dim, members) if norm else None
         self.act = act
         self.norm_mish = norm and isinstance(act, Mish)
+        self.norm_simnorm = norm and isinstance(act, SimNorm) and members is None
 
-    def forward(self, x: torch.Tensor, members: torch.Tensor | None = None, detach: bool = False) -> torch.Tensor:
-        if self.norm_mish and fused.usable(x):
-            return self._fused(x, members, detach)
-        x = self.linear(x, members, detach)
+    def forward(self, x, members: torch.Tensor | None = None, detach: bool = False) -> torch.Tensor:
+        x, weight, lbias = self.linear.fold(x, *_params(self.linear, members, detach))
+        if self.norm_mish and fused.usable(x.a if isinstance(x, Pair) else x):
+            x = self.linear.product(x, weight)
+            keep = self.dropout.mask(x) if self.dropout is not None and self.dropout.training else None
+            return fused.linear_bias_layer_norm_mish(x, lbias, *_params(self.norm, members, detach), keep,
+                                                     in_place=True)  # x: this block's own temporary
+        if self.norm_simnorm and not torch.is_grad_enabled() and not isinstance(x, Pair) and fused.usable(x):
+            norm = self.norm
+            return fused.linear_bias_layer_norm_simnorm(self.linear.product(x, weight), lbias, norm.weight, norm.bias,
+                                                        self.act.group)
+        x = self.linear.product(x, weight, lbias)
         if self.dropout is not None:
             x = self.dropout(x)
         if self.norm is not None:
             x = self.norm(x, members, detach)
         return self.act(x)
-
-    def _fused(self, x: torch.Tensor, members: torch.Tensor | None, detach: bool) -> torch.Tensor:
-        weight, lbias = _params(self.linear, members, detach)
-        x = self.linear.product(x, weight)
-        keep = self.dropout.mask(x) if self.dropout is not None and self.dropout.training else None
-        return fused.linear_bias_layer_norm_mish(x, lbias, *_params(self.norm, members, detach), keep,
-                                                 in_place=True)  # x: this block's own temporary
 
 
 class MLP(nn.Module):
@@ -178,12 +226,12 @@ class MLP(nn.Module):
         super().__init__()
         self.layers, self.members = nn.ModuleList(layers), members
 
-    def forward(self, x: torch.Tensor, members: torch.Tensor | None = None, detach: bool = False) -> torch.Tensor:
-        """(..., in) -> (..., out); an ensemble gives (K, ..., out), K = len(members) or all.
-        ``detach``: without gradients to the parameters (gradients still flow to ``x``)."""
-        lead = x.shape[:-1]
+    def forward(self, x, members: torch.Tensor | None = None, detach: bool = False) -> torch.Tensor:
+        """(..., in) -> (..., out), the input a tensor or a Pair; an ensemble gives (K, ..., out), K =
+        len(members) or all. ``detach``: without gradients to the parameters (gradients still flow to ``x``)."""
         if self.members is not None:
-            x = x.reshape(-1, x.shape[-1])
+            lead = (x.a if isinstance(x, Pair) else x).shape[:-1]
+            x = x.flat() if isinstance(x, Pair) else x.reshape(-1, x.shape[-1])
         for layer in self.layers:
             x = layer(x, members, detach)
         return x if self.members is None else x.reshape(x.shape[0], *lead, x.shape[-1])

@@ -2,7 +2,8 @@
 
 The model supplies ``next(z, a)``, ``reward(z, a)`` (a scalar), ``pi(z)`` (an action sample) and
 ``Q(z, a, reduce)``; the planner searches H-step action sequences that maximise
-sum_t discount^t r_t + discount^H Q(z_H, pi(z_H)).
+sum_t discount^t r_t + discount^H Q(z_H, pi(z_H)). ``next`` and ``reward`` take a z of a's rows or
+one z (1, L) for all of them: the search's starting latent, which every sequence shares.
 """
 from __future__ import annotations
 
@@ -45,14 +46,17 @@ class MPPI:
         return torch.randn(*shape, device=device, generator=self.generator)
 
     def estimate_value(self, model, z: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
-        """(N, L) latents, (H, N, A) action sequences -> (N, 1) discounted returns. The latents
-        are rolled out first, then every step's reward comes from one call on all of them."""
+        """(N, L) latents or one (1, L) for all, (H, N, A) action sequences -> (N, 1) discounted
+        returns. The latents are rolled out first; then the first step's rewards come from one call
+        and all later steps' from another (their latents stacked)."""
         horizon = actions.shape[0]
-        zs = [z]
-        for t in range(horizon - 1):
+        zs = [model.next(z, actions[0])]
+        for t in range(1, horizon):
             zs.append(model.next(zs[-1], actions[t]))
-        rewards = model.reward(torch.stack(zs), actions)           # (H, N, 1)
-        z = model.next(zs[-1], actions[-1])
+        rewards = [model.reward(z, actions[0])]
+        if horizon > 1:
+            rewards.extend(model.reward(torch.stack(zs[:-1]), actions[1:]).unbind(0))
+        z = zs[-1]
         value, weight = 0.0, 1.0
         for t in range(horizon):
             value = value + weight * rewards[t]
@@ -88,7 +92,6 @@ class MPPI:
                 if t < horizon - 1:
                     pz = model.next(pz, actions[t, :n_pi])
         std = torch.full((horizon, self.action_dim), cfg.max_std, device=device)
-        z = z.expand(n, -1)
         for _ in range(cfg.iterations):
             noise = self._randn(horizon, n - n_pi, self.action_dim, device=device)
             actions[:, n_pi:] = (mean.unsqueeze(1) + std.unsqueeze(1) * noise).clamp(-1, 1)

@@ -138,6 +138,10 @@ def table(model_size: int, args) -> None:
                       for i in range(1, args.official_rounds + 1)]
             print(f"speed-up over official, {k}: median {statistics.median(ratios):.2f}x of "
                   f"{', '.join(f'{r:.2f}x' for r in ratios)} (each official run against ours before and after it)")
+            if args.compile:  # measured once, after the official runs
+                official = statistics.median(named[f"official ({i})"][f"{k}_ms"] for i in range(1, args.official_rounds + 1))
+                print(f"speed-up over official, {k}, compiled: {official / named['ours compiled'][f'{k}_ms']:.2f}x "
+                      f"(the official runs' median against the compiled measurement)")
     if floor:
         print(f"floor: {floor['plan'][1]:.2f} and {floor['update'][1]:.2f} GFLOP, at "
               f"{floor['plan'][1] / named['floor (matmuls)']['plan_ms'] * 1000:.0f} and "
