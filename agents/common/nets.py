@@ -108,6 +108,10 @@ class Pair(NamedTuple):
     def flat(self) -> "Pair":
         return Pair(self.z.reshape(-1, self.z.shape[-1]), self.a.reshape(-1, self.a.shape[-1]))
 
+    def columns(self, weight: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """A Linear weight's input columns for z and for a (dim 1 of (out, in) and of (K, in, out))."""
+        return weight.split([self.z.shape[-1], self.a.shape[-1]], dim=1)
+
 
 def concat(z: torch.Tensor, a: torch.Tensor) -> torch.Tensor | Pair:
     """[z, a] along the last dim, or, where z is one row shared by all of a's rows (the search's
@@ -118,6 +122,11 @@ def concat(z: torch.Tensor, a: torch.Tensor) -> torch.Tensor | Pair:
     if z.shape[:-1].numel() != 1:
         raise ValueError(f"latents {tuple(z.shape)} and actions {tuple(a.shape)}: z must match a's rows or be one row")
     return Pair(z, a)
+
+
+def _per_member(x: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
+    """An ensemble layer's input as (K, N, in): a shared (N, in) one viewed once per member."""
+    return x.unsqueeze(0).expand(weight.shape[0], -1, -1) if x.dim() == 2 else x
 
 
 class Linear(nn.Module):
@@ -149,7 +158,7 @@ class Linear(nn.Module):
             return x, weight, bias
         if self.members is not None:
             raise ValueError("an ensemble layer takes a (latent, action) pair only with a latent per action")
-        w_z, w_a = weight.split([x.z.shape[-1], x.a.shape[-1]], dim=1)
+        w_z, w_a = x.columns(weight)
         return x.a, w_a, F.linear(x.z.reshape(1, -1), w_z, bias).reshape(-1)
 
     def product(self, x, weight: torch.Tensor, bias: torch.Tensor | None = None) -> torch.Tensor:
@@ -157,16 +166,15 @@ class Linear(nn.Module):
         it itself (Block). A Pair of equal rows (the policy objective's Q, whose gradient is a's
         alone): z's product, then a's added to it, so autograd forms no gradient for z's columns."""
         if isinstance(x, Pair):
-            w_z, w_a = weight.split([x.z.shape[-1], x.a.shape[-1]], dim=1)
+            w_z, w_a = x.columns(weight)
             partial, a = self.product(x.z, w_z, bias), x.a
             if self.members is None:
                 flat = torch.addmm(partial.reshape(-1, partial.shape[-1]), a.reshape(-1, a.shape[-1]), w_a.t())
                 return flat.view_as(partial)
-            return torch.baddbmm(partial, a.unsqueeze(0).expand(w_a.shape[0], -1, -1) if a.dim() == 2 else a, w_a)
+            return torch.baddbmm(partial, _per_member(a, w_a), w_a)
         if self.members is None:
             return F.linear(x, weight, bias)
-        if x.dim() == 2:
-            x = x.unsqueeze(0).expand(weight.shape[0], -1, -1)
+        x = _per_member(x, weight)
         return torch.bmm(x, weight) if bias is None else torch.baddbmm(bias, x, weight)
 
 
