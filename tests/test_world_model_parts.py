@@ -140,10 +140,10 @@ def test_fused_layer_norm_mish_matches_the_torch_ops_in_value_and_gradient(monke
                 assert not torch.allclose(net(x), ours[0]), "dropout was active in training"
 
 
-def test_fused_layer_norm_simnorm_matches_the_torch_ops_where_no_gradient_is_taken(monkeypatch):
-    """A latent's output layer (the linear bias, LayerNorm, SimNorm) as one kernel in planning, on
-    per-row inputs and on a shared latent with per-row actions (``concat``'s pair); with a gradient
-    to take it stays on the torch ops, whose gradient reaches the input."""
+def test_fused_layer_norm_simnorm_matches_the_torch_ops_in_value_and_gradient(monkeypatch):
+    """A latent's output layer (the linear bias, LayerNorm, SimNorm) as one kernel: in planning, on
+    per-row inputs and on a shared latent with per-row actions (``concat``'s pair); in training, its
+    gradient to the input and to every parameter (the linear bias, LayerNorm's gain and bias)."""
     torch.manual_seed(0)
     net = mlp(43 + 7, [64], 8 * 17, out_act=SimNorm(8))  # 17 groups: an odd count, past a vector's width
     with torch.no_grad():
@@ -161,12 +161,20 @@ def test_fused_layer_norm_simnorm_matches_the_torch_ops_where_no_gradient_is_tak
         assert ours.shape == reference.shape
         torch.testing.assert_close(ours, reference, rtol=1e-5, atol=1e-6)
         torch.testing.assert_close(ours.reshape(-1, 17, 8).sum(-1), torch.ones(ours.numel() // 136, 17))
-    x = torch.randn(5, 50, requires_grad=True)
-    with_gradient = net(x)
-    with torch.no_grad():
-        torch.testing.assert_close(with_gradient.detach(), net(x), rtol=1e-5, atol=1e-6)
-    with_gradient.pow(2).sum().backward()
-    assert x.grad.abs().sum() > 0
+    x, weight = torch.randn(2, 40, 50), torch.randn(2, 40, 136)  # a weighted sum: softmax rows sum to 1
+    gradients = []
+    for use_kernel in (True, False):
+        with monkeypatch.context() as patch:
+            if not use_kernel:
+                patch.setattr(fused, "usable", lambda x: False)
+            net.zero_grad()
+            leaf = x.clone().requires_grad_(True)
+            value = net(leaf)
+            (value * weight).sum().backward()
+            gradients.append([value.detach(), leaf.grad, *(p.grad for p in out.parameters())])
+    assert len(gradients[0]) == 2 + 4  # the value, x, the linear weight and bias, LayerNorm's gain and bias
+    for ours, reference in zip(*gradients):
+        torch.testing.assert_close(ours, reference, rtol=1e-4, atol=1e-5 * float(reference.abs().max()))
 
 
 @pytest.mark.parametrize("kind", ["fused ensemble with dropout", "torch-ops ensemble", "fused network"])
@@ -284,7 +292,7 @@ class QuadraticToy:
     best = torch.tensor([0.6, -0.3])
 
     def next(self, z, a):
-        return z
+        return z.expand(*a.shape[:-1], z.shape[-1])
 
     def reward(self, z, a):
         return -((a - self.best) ** 2).sum(-1, keepdim=True)
@@ -493,7 +501,7 @@ def test_the_seed_phase_ends_with_seed_steps_updates_at_once(name):
 @pytest.mark.parametrize("shared_start", [False, True])
 @pytest.mark.parametrize("name", ["tdmpc2", "tdmpc"])
 def test_the_planner_values_sequences_as_a_step_by_step_rollout_does(name, shared_start):
-    """The planner rolls out the latents first and rewards the steps in two calls; the returns must
+    """The planner rolls out the latents first and rewards the steps in two calls; the values must
     be those of the plain loop (reward, then next, step by step), on fixed inputs. ``shared_start``:
     the search's one starting latent for every sequence, whose first layers multiply it once."""
     from agents import make_agent
@@ -512,6 +520,72 @@ def test_the_planner_values_sequences_as_a_step_by_step_rollout_does(name, share
         torch.manual_seed(1)  # the policy's sample at the horizon's end
         expected = expected + weight * model.Q(latent, model.pi(latent)[0], planner.cfg.value_reduce)
         torch.manual_seed(1)
-        value = planner.estimate_value(model, z, actions)
+        value = planner.bootstrap(model, *planner.rollout(model, z, actions), horizon=3)
     assert value.shape == (32, 1)
     torch.testing.assert_close(value, expected, rtol=1e-6, atol=1e-6)
+
+
+def _textbook_search(planner, model, z, mean, min_std, explore):
+    """MPPI as written in TD-MPC2's paper: every iteration values all sequences, the policy prior's
+    included, by a step-by-step rollout from the starting latent expanded to every row."""
+    cfg, (horizon, action_dim) = planner.cfg, mean.shape
+    n_pi, n = cfg.num_pi_trajs, cfg.num_samples
+    actions = torch.empty(horizon, n, action_dim)
+    latent = z.expand(n_pi, -1)
+    for t in range(horizon):
+        actions[t, :n_pi] = model.pi(latent)[0]
+        latent = model.next(latent, actions[t, :n_pi])
+    std = torch.full((horizon, action_dim), cfg.max_std)
+    for _ in range(cfg.iterations):
+        noise = planner._randn(horizon, n - n_pi, action_dim, device=z.device)
+        actions[:, n_pi:] = (mean.unsqueeze(1) + std.unsqueeze(1) * noise).clamp(-1, 1)
+        value, latent, weight = 0.0, z.expand(n, -1), 1.0
+        for t in range(horizon):
+            value = value + weight * model.reward(latent, actions[t])
+            latent = model.next(latent, actions[t])
+            weight *= planner.discount
+        value = (value + weight * model.Q(latent, model.pi(latent)[0], cfg.value_reduce)).nan_to_num(0).squeeze(1)
+        elite_value, elites = torch.topk(value, cfg.num_elites)
+        elite_actions = actions[:, elites]
+        score = torch.exp(cfg.temperature * (elite_value - elite_value.max()))
+        score = score / score.sum()
+        new_mean = torch.einsum("e,hea->ha", score, elite_actions)
+        new_std = torch.einsum("e,hea->ha", score, (elite_actions - new_mean.unsqueeze(1)) ** 2).sqrt()
+        mean = cfg.momentum * mean + (1 - cfg.momentum) * new_mean
+        std = torch.maximum(new_std, min_std).clamp(max=cfg.max_std)
+    action = elite_actions[0, torch.multinomial(score, 1, generator=planner.generator)[0]]
+    if explore:
+        action = (action + std[0] * planner._randn(action_dim, device=z.device)).clamp(-1, 1)
+    return mean, action
+
+
+@pytest.mark.parametrize("name, sizes", [("tdmpc2", dict(num_q=5)), ("tdmpc", {})])
+def test_the_search_plans_as_textbook_mppi_does_though_it_rolls_the_prior_out_once(name, sizes):
+    """The policy prior's sequences are rolled out once per plan, not once per iteration; with the
+    same random draws (the policy's samples and, of five Qs, the two members) every iteration values
+    all 512 sequences as the textbook loop does, and the search ends at its mean and action, from a
+    cold and from a warm start."""
+    from agents import make_agent
+    from platform.bench.official_tdmpc2_harness import trace_after
+
+    tiny = dict(model_size=1, enc_dim=32, mlp_dim=64, latent_dim=16, **sizes)
+    agent = make_agent(name, OBS, ACTIONS, method_params(name, **tiny), seed=0)
+    planner, marker = agent.planner, "elite_value, elites = torch.topk(value"
+    with torch.no_grad():
+        for p in agent.model.parameters():  # rewards and Qs away from their zero initial heads
+            p.add_(0.1 * torch.randn(p.shape, generator=torch.Generator().manual_seed(p.numel())))
+        z = agent.model.encode(torch.randn(1, 43, generator=torch.Generator().manual_seed(0)))
+        for mean in (torch.zeros(planner.cfg.horizon, 7), torch.rand(planner.cfg.horizon, 7) - 0.5):
+            results, values = [], []
+            for search, function in ((planner.search, MPPI.search),
+                                     (lambda *args: _textbook_search(planner, *args), _textbook_search)):
+                torch.manual_seed(1)
+                with trace_after(function, marker, ("value",), []) as record:
+                    results.append(search(agent.model, z, mean, torch.tensor(planner.cfg.min_std), True))
+                values.append(torch.stack([r["value"] for r in record]))
+            assert values[0].shape == (planner.cfg.iterations, planner.cfg.num_samples)
+            assert values[0].std(1).min() > 1e-3  # the sequences' values differ: there is something to match
+            torch.testing.assert_close(values[0], values[1], rtol=1e-5, atol=1e-5)
+            (ours_mean, ours_action), (textbook_mean, textbook_action) = results
+            torch.testing.assert_close(ours_mean, textbook_mean, rtol=1e-5, atol=1e-5)
+            torch.testing.assert_close(ours_action, textbook_action, rtol=1e-5, atol=1e-5)

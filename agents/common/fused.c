@@ -10,7 +10,7 @@
  * h n / (n + 2) with n = e (e + 2), e = exp(min(h, 20)), as in nets.Mish.
  *
  * layer_norm_simnorm: the same for a latent's output layer, LayerNorm then SimNorm (a softmax over
- * each group of units), without a gradient (planning, TD targets).
+ * each group of units); backward takes its gradient too (`group` > 0).
  *
  * two_hot_decode: a reward or Q prediction from its two-hot logits (math.TwoHot.decode). */
 #include <math.h>
@@ -112,10 +112,12 @@ void forward(const float *x, const float *lbias, const float *keep, const float 
 
 /* From dy and the forward's slope: dx (= d lbias per row, keep applied), and each of at most
  * `threads` threads' sums of d lbias, d gain and d bias (threads x members x dim, zeroed and summed
- * over threads by the caller). */
+ * over threads by the caller). group = 0: Mish's, slope = dMish/dh, dh = dy slope. group > 0:
+ * SimNorm's, slope = its output y, dh = y (dy - sum over y's group of dy y). */
 void backward(const float *x, const float *lbias, const float *keep, const float *gain, const float *mean,
               const float *rstd, const float *slope, const float *dy, float *dx, float *dlbias, float *dgain,
-              float *dbias, int64_t rows, int dim, int64_t rows_per_member, int64_t members, int threads) {
+              float *dbias, int64_t rows, int dim, int64_t rows_per_member, int64_t members, int threads,
+              int group) {
 #pragma omp parallel num_threads(threads) if (rows * dim >= PARALLEL_MIN)
     {
         int64_t slice = (int64_t)omp_get_thread_num() * members * dim;
@@ -124,8 +126,16 @@ void backward(const float *x, const float *lbias, const float *keep, const float
             int64_t k = (i / rows_per_member) * dim;
             const float *g = gain + k, *dyi = dy + i * dim, *si = slope + i * dim, *ki = keep ? keep + i * dim : NULL;
             float *dxi = dx + i * dim, *dl = dlbias + slice + k, *dg = dgain + slice + k, *db = dbias + slice + k;
-            float v[dim], m = mean[i], s = rstd[i], sum_d = 0.0f, sum_dx = 0.0f;
+            float v[dim], m = mean[i], s = rstd[i], sum_d = 0.0f, sum_dx = 0.0f, centred[group ? dim : 1];
             load_row(x + i * dim, lbias + k, ki, v, dim);
+            if (group) {  /* dh = y (dy - c), c the group's sum of dy y: the loop below takes dy - c */
+                for (int start = 0; start < dim; start += group) {
+                    float c = 0.0f;
+                    for (int j = start; j < start + group; j++) c += dyi[j] * si[j];
+                    for (int j = start; j < start + group; j++) centred[j] = dyi[j] - c;
+                }
+                dyi = centred;
+            }
 #pragma omp simd reduction(+ : sum_d, sum_dx)
             for (int j = 0; j < dim; j++) {
                 float xhat = (v[j] - m) * s, dh = dyi[j] * si[j];
@@ -167,15 +177,17 @@ static inline void softmax_groups(float *v, float *y, int dim, int group) {
     }
 }
 
-/* y = SimNorm(LayerNorm(x + lbias) gain + bias), a softmax over each run of `group` units; y may be x.
- * One network (no ensemble), no gradient. */
+/* y = SimNorm(LayerNorm(x + lbias) gain + bias), a softmax over each run of `group` units; y may be x
+ * unless a gradient is taken (backward reads x). One network (no ensemble). mean and rstd (rows) are
+ * written for backward unless NULL. */
 void layer_norm_simnorm(const float *x, const float *lbias, const float *gain, const float *bias, float *y,
-                        int64_t rows, int dim, int group) {
+                        float *mean, float *rstd, int64_t rows, int dim, int group) {
 #pragma omp parallel for schedule(static) if (rows * dim >= PARALLEL_MIN)
     for (int64_t i = 0; i < rows; i++) {
         float v[dim], m, s;
         load_row(x + i * dim, lbias, NULL, v, dim);
         row_moments(v, dim, &m, &s);
+        if (mean) mean[i] = m, rstd[i] = s;
 #pragma omp simd
         for (int j = 0; j < dim; j++) v[j] = fmaf((v[j] - m) * s, gain[j], bias[j]);
         if (group == 8)  /* TD-MPC2's: a constant group, whose loops the compiler unrolls */

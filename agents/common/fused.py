@@ -1,6 +1,6 @@
 """Fused CPU kernels (``fused.c``): a hidden layer's bias, dropout mask, LayerNorm, its gain and
-bias, and Mish in one pass after a bias-free matrix product; a latent's output layer (bias,
-LayerNorm, SimNorm) likewise where no gradient is taken; two-hot decoding in one pass.
+bias, and Mish in one pass after a bias-free matrix product, and one pass back; a latent's output
+layer (bias, LayerNorm, SimNorm) likewise; two-hot decoding in one pass.
 
 Every hidden layer of TD-MPC2 ends in the first; in torch they are ~9 elementwise passes and
 allocations (the bias copied into the product's output among them), which on a CPU cost about a
@@ -59,8 +59,8 @@ def library() -> ctypes.CDLL | None:
     lib = ctypes.CDLL(str(path))
     floats, i64 = ctypes.c_void_p, ctypes.c_int64
     lib.forward.argtypes = [floats] * 9 + [i64, ctypes.c_int, i64]
-    lib.backward.argtypes = [floats] * 12 + [i64, ctypes.c_int, i64, i64, ctypes.c_int]
-    lib.layer_norm_simnorm.argtypes = [floats] * 5 + [i64, ctypes.c_int, ctypes.c_int]
+    lib.backward.argtypes = [floats] * 12 + [i64, ctypes.c_int, i64, i64, ctypes.c_int, ctypes.c_int]
+    lib.layer_norm_simnorm.argtypes = [floats] * 7 + [i64, ctypes.c_int, ctypes.c_int]
     lib.two_hot_decode.argtypes = [floats] * 2 + [i64, ctypes.c_int, ctypes.c_float, ctypes.c_float]
     return lib
 
@@ -100,15 +100,16 @@ def _forward(x, lbias, keep, gain, bias, slope, y=None):
     return y, mean, rstd
 
 
-def _backward(x, lbias, keep, gain, mean, rstd, slope, dy):
-    """The gradients of x, lbias, gain and bias."""
+def _backward(x, lbias, keep, gain, mean, rstd, slope, dy, group=0):
+    """The gradients of x, lbias, gain and bias: through Mish (``group`` 0, ``slope`` its dMish/dh)
+    or through SimNorm (its ``group``, ``slope`` its output)."""
     dy = dy.contiguous()
     rows, dim, per_member, members = _layout(x, gain)
     threads = torch.get_num_threads()  # each thread sums its rows' parameter gradients apart
     dx = torch.empty_like(x)
     dlbias, dgain, dbias = x.new_zeros(3, threads, members, dim).unbind(0)
     library().backward(*map(_pointer, (x, lbias, keep, gain, mean, rstd, slope, dy, dx, dlbias, dgain, dbias)),
-                       rows, dim, per_member, members, threads)
+                       rows, dim, per_member, members, threads, group)
     return dx, *(d.sum(0).view_as(gain) for d in (dlbias, dgain, dbias))
 
 
@@ -189,16 +190,38 @@ def linear_bias_layer_norm_mish(x: torch.Tensor, lbias: torch.Tensor, gain: torc
     return _forward(x, lbias, keep, gain, bias, None, x if in_place else None)[0]
 
 
+class _LayerNormSimNorm(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, x, lbias, gain, bias, group):
+        rows = x.numel() // x.shape[-1]
+        y, mean, rstd = torch.empty_like(x), x.new_empty(rows), x.new_empty(rows)  # x stays: backward reads it
+        _simnorm_forward(x, lbias, gain, bias, group, y, mean, rstd)
+        ctx.group = group
+        ctx.save_for_backward(x, lbias, gain, mean, rstd, y)
+        return y
+
+    @staticmethod
+    def backward(ctx, dy):
+        x, lbias, gain, mean, rstd, y = ctx.saved_tensors
+        return *_backward(x, lbias, None, gain, mean, rstd, y, dy, ctx.group), None
+
+
+def _simnorm_forward(x, lbias, gain, bias, group, y, mean=None, rstd=None):
+    dim = x.shape[-1]
+    library().layer_norm_simnorm(*map(_pointer, (x, lbias, gain, bias, y, mean, rstd)), x.numel() // dim, dim, group)
+    return y
+
+
 def linear_bias_layer_norm_simnorm(x: torch.Tensor, lbias: torch.Tensor, gain: torch.Tensor, bias: torch.Tensor,
                                    group: int) -> torch.Tensor:
     """SimNorm(LayerNorm(x + lbias) gain + bias) over the last dim, a softmax over each ``group``
-    units, written over ``x`` (a matrix product without its bias, the caller's own temporary). One
-    network; no gradient (planning, TD targets); needs ``usable(x)``, so never inside a compiled graph."""
-    x = x.contiguous()
-    dim = x.shape[-1]
-    library().layer_norm_simnorm(*map(_pointer, (x, lbias.contiguous(), gain.contiguous(), bias.contiguous(), x)),
-                                 x.numel() // dim, dim, group)
-    return x
+    units, ``x`` a matrix product without its bias (the caller's own temporary, written over where
+    no gradient is taken: planning, TD targets). One network; needs ``usable(x)`` and, as it has no
+    torch operator, runs outside compiled graphs only."""
+    x, lbias, gain, bias = x.contiguous(), lbias.contiguous(), gain.contiguous(), bias.contiguous()
+    if torch.is_grad_enabled() and any(t.requires_grad for t in (x, lbias, gain, bias)):
+        return _LayerNormSimNorm.apply(x, lbias, gain, bias, group)
+    return _simnorm_forward(x, lbias, gain, bias, group, x)
 
 
 def two_hot_decode(logits: torch.Tensor, vmin: float, step: float) -> torch.Tensor:

@@ -197,8 +197,8 @@ class LayerNorm(nn.Module):
 class Block(nn.Module):
     """Linear -> [Dropout] -> LayerNorm -> activation: every hidden layer of TD-MPC2. On the CPU the
     linear layer's bias, the dropout mask, LayerNorm and Mish run as one fused pass after a
-    bias-free matrix product (fused.py); so do the bias, LayerNorm and SimNorm of a latent's output
-    layer where no gradient is taken."""
+    bias-free matrix product (fused.py), and so do the bias, LayerNorm and SimNorm of a latent's
+    output layer (outside compiled graphs: inductor fuses them itself)."""
 
     def __init__(self, in_dim: int, out_dim: int, act: nn.Module, dropout: float = 0.0, members: int | None = None,
                  norm: bool = True, init: str = "trunc_normal"):
@@ -217,7 +217,7 @@ class Block(nn.Module):
             keep = self.dropout.mask(x) if self.dropout is not None and self.dropout.training else None
             return fused.linear_bias_layer_norm_mish(x, lbias, *_params(self.norm, members, detach), keep,
                                                      in_place=True)  # x: this block's own temporary
-        if self.norm_simnorm and not torch.is_grad_enabled() and not isinstance(x, Pair) and fused.usable(x):
+        if self.norm_simnorm and not isinstance(x, Pair) and fused.usable(x) and not torch.compiler.is_compiling():
             norm = self.norm
             return fused.linear_bias_layer_norm_simnorm(self.linear.product(x, weight), lbias, norm.weight, norm.bias,
                                                         self.act.group)

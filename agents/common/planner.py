@@ -3,7 +3,9 @@
 The model supplies ``next(z, a)``, ``reward(z, a)`` (a scalar), ``pi(z)`` (an action sample) and
 ``Q(z, a, reduce)``; the planner searches H-step action sequences that maximise
 sum_t discount^t r_t + discount^H Q(z_H, pi(z_H)). ``next`` and ``reward`` take a z of a's rows or
-one z (1, L) for all of them: the search's starting latent, which every sequence shares.
+one z (1, L) for all of them (the search's starting latent, which every sequence shares), and return
+a's rows. The policy prior's sequences are the same in every iteration, so their rollout is computed
+once per plan; only their bootstrap (a fresh policy sample and Q) is drawn anew.
 """
 from __future__ import annotations
 
@@ -45,10 +47,11 @@ class MPPI:
     def _randn(self, *shape, device) -> torch.Tensor:
         return torch.randn(*shape, device=device, generator=self.generator)
 
-    def estimate_value(self, model, z: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
-        """(N, L) latents or one (1, L) for all, (H, N, A) action sequences -> (N, 1) discounted
-        returns. The latents are rolled out first; then the first step's rewards come from one call
-        and all later steps' from another (their latents stacked)."""
+    def rollout(self, model, z: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(N, L) latents or one (1, L) for all, (H, N, A) action sequences -> the (N, 1) discounted
+        sums of the H rewards and the (N, L) latents after them. The latents are rolled out first;
+        then the first step's rewards come from one call and all later steps' from another (their
+        latents stacked)."""
         horizon = actions.shape[0]
         zs = [model.next(z, actions[0])]
         for t in range(1, horizon):
@@ -56,12 +59,15 @@ class MPPI:
         rewards = [model.reward(z, actions[0])]
         if horizon > 1:
             rewards.extend(model.reward(torch.stack(zs[:-1]), actions[1:]).unbind(0))
-        z = zs[-1]
-        value, weight = 0.0, 1.0
-        for t in range(horizon):
-            value = value + weight * rewards[t]
+        returns, weight = 0.0, 1.0
+        for reward in rewards:
+            returns = returns + weight * reward
             weight *= self.discount
-        return value + weight * model.Q(z, model.pi(z)[0], self.cfg.value_reduce)
+        return returns, zs[-1]
+
+    def bootstrap(self, model, returns: torch.Tensor, z: torch.Tensor, horizon: int) -> torch.Tensor:
+        """H-step returns plus discount^H Q(z_H, pi(z_H)): the values of the sequences."""
+        return returns + self.discount ** horizon * model.Q(z, model.pi(z)[0], self.cfg.value_reduce)
 
     @torch.no_grad()
     def plan(self, model, z: torch.Tensor, stream: str, explore: bool, horizon: int | None = None,
@@ -85,17 +91,21 @@ class MPPI:
         cfg, device, (horizon, _) = self.cfg, z.device, mean.shape
         n_pi, n = cfg.num_pi_trajs, cfg.num_samples
         actions = torch.empty(horizon, n, self.action_dim, device=device)
-        if n_pi:  # the policy prior's own trajectories, fixed over the iterations
+        if n_pi:  # the policy prior's own trajectories, fixed over the iterations: rolled out once
             pz = z.expand(n_pi, -1)
             for t in range(horizon):
                 actions[t, :n_pi] = model.pi(pz)[0]
                 if t < horizon - 1:
                     pz = model.next(pz, actions[t, :n_pi])
+            prior_returns, prior_last = self.rollout(model, z, actions[:, :n_pi])
         std = torch.full((horizon, self.action_dim), cfg.max_std, device=device)
         for _ in range(cfg.iterations):
             noise = self._randn(horizon, n - n_pi, self.action_dim, device=device)
             actions[:, n_pi:] = (mean.unsqueeze(1) + std.unsqueeze(1) * noise).clamp(-1, 1)
-            value = self.estimate_value(model, z, actions).nan_to_num(0).squeeze(1)
+            returns, last = self.rollout(model, z, actions[:, n_pi:])
+            if n_pi:  # one bootstrap for all: its policy and Q samples are drawn as for one batch
+                returns, last = torch.cat([prior_returns, returns]), torch.cat([prior_last, last])
+            value = self.bootstrap(model, returns, last, horizon).nan_to_num(0).squeeze(1)
             elite_value, elites = torch.topk(value, cfg.num_elites)
             elite_actions = actions[:, elites]
             score = torch.exp(cfg.temperature * (elite_value - elite_value.max()))
