@@ -180,23 +180,31 @@ def test_fused_layer_norm_simnorm_matches_the_torch_ops_in_value_and_gradient(mo
 @pytest.mark.parametrize("kind", ["fused ensemble with dropout", "torch-ops ensemble", "fused network"])
 def test_a_latent_action_pair_is_the_concatenation_in_value_and_gradient(kind):
     """(z, a) into a first layer (the policy objective's Q) multiplies each part by its own columns:
-    the values and the gradients of z, a and the weights must be the concatenation's."""
+    the values and the gradients of z, a and the weights must be the concatenation's. Detached (the
+    policy objective), the parameters get no gradient and z's and a's are the same."""
     torch.manual_seed(0)
     net = {"fused ensemble with dropout": lambda: mlp(20 + 7, [64, 64], 11, members=5, dropout=0.3),
            "torch-ops ensemble": lambda: mlp(20 + 7, [64], 1, act=nn.ELU, norm=False, members=2),
            "fused network": lambda: mlp(20 + 7, [64, 64], 11)}[kind]()
+    with torch.no_grad():  # non-trivial gains and biases, so a wrong input gradient shows
+        for p in net.parameters():
+            p.add_(torch.randn_like(p) * 0.5)
     members = torch.tensor([3, 1]) if "dropout" in kind else None
     z, a = torch.randn(3, 40, 20), torch.rand(3, 40, 7) * 2 - 1
     results = []
-    for pair in (False, True):
-        net.zero_grad()
+    for pair, detach in ((False, False), (True, False), (True, True)):
+        net.zero_grad(set_to_none=True)
         zg, ag = z.clone().requires_grad_(), a.clone().requires_grad_()
         torch.manual_seed(1)  # the same dropout masks
-        out = net(Pair(zg, ag) if pair else torch.cat([zg, ag], -1), members)
+        out = net(Pair(zg, ag) if pair else torch.cat([zg, ag], -1), members, detach=detach)
         out.pow(2).sum().backward()
-        results.append([out, zg.grad, ag.grad, *(p.grad for p in net.parameters())])
-    for ours, reference in zip(*results):
-        torch.testing.assert_close(ours, reference, rtol=1e-4, atol=1e-5 * float(reference.abs().max()))
+        grads = [p.grad for p in net.parameters()]
+        assert all(g is None for g in grads) if detach else all(g is not None for g in grads)
+        results.append([out, zg.grad, ag.grad, *grads])
+    for result in results[1:]:
+        for ours, reference in zip(result, results[0]):
+            if ours is not None:
+                torch.testing.assert_close(ours, reference, rtol=1e-4, atol=1e-5 * float(reference.abs().max()))
 
 
 def test_concat_keeps_a_shared_latent_apart_and_refuses_shapes_that_do_not_match():

@@ -110,23 +110,54 @@ void forward(const float *x, const float *lbias, const float *keep, const float 
     }
 }
 
-/* From dy and the forward's slope: dx (= d lbias per row, keep applied), and each of at most
- * `threads` threads' sums of d lbias, d gain and d bias (threads x members x dim, zeroed and summed
- * over threads by the caller). group = 0: Mish's, slope = dMish/dh, dh = dy slope. group > 0:
- * SimNorm's, slope = its output y, dh = y (dy - sum over y's group of dy y). */
+/* A row's first backward pass: dh = dy slope, dxhat = dh gain into dx, the sums of dxhat and of
+ * dxhat xhat that LayerNorm's gradient needs and, with `params` (a constant where it is called, so
+ * each call is its own vector loop), the row's share of d gain and d bias. */
+static inline __attribute__((always_inline)) void row_gradients(const float *v, const float *dy, const float *slope, const float *g, float m,
+                                 float s, float *dx, float *dg, float *db, int dim, int params, float *sum_d,
+                                 float *sum_dx) {
+    float total_d = 0.0f, total_dx = 0.0f;
+#pragma omp simd reduction(+ : total_d, total_dx)
+    for (int j = 0; j < dim; j++) {
+        float xhat = (v[j] - m) * s, dh = dy[j] * slope[j];
+        if (params) {
+            dg[j] += dh * xhat;
+            db[j] += dh;
+        }
+        float dxhat = dh * g[j];
+        dx[j] = dxhat;
+        total_d += dxhat;
+        total_dx += dxhat * xhat;
+    }
+    *sum_d = total_d, *sum_dx = total_dx;
+}
+
+/* From dy and the forward's slope: dx (= d lbias per row, keep applied) and, unless they are NULL
+ * (the parameters take no gradient), d lbias, d gain and d bias (members x dim each). Each of at
+ * most `threads` threads sums its rows' share into its own slice of partials (threads x 3 x members
+ * x dim, uninitialised), then the slices are added in thread order: the same sums every run, and no
+ * zero-filled buffers or reductions for the caller to launch.
+ * group = 0: Mish's, slope = dMish/dh, dh = dy slope. group > 0: SimNorm's, slope = its output y,
+ * dh = y (dy - sum over y's group of dy y). */
 void backward(const float *x, const float *lbias, const float *keep, const float *gain, const float *mean,
               const float *rstd, const float *slope, const float *dy, float *dx, float *dlbias, float *dgain,
-              float *dbias, int64_t rows, int dim, int64_t rows_per_member, int64_t members, int threads,
-              int group) {
+              float *dbias, float *partials,
+              int64_t rows, int dim, int64_t rows_per_member, int64_t members, int threads, int group) {
+    const int64_t per_param = members * dim, width = 3 * per_param;  /* a slice: d lbias, d gain, d bias */
+    float *out[3] = {dlbias, dgain, dbias};
 #pragma omp parallel num_threads(threads) if (rows * dim >= PARALLEL_MIN)
     {
-        int64_t slice = (int64_t)omp_get_thread_num() * members * dim;
+        int used = omp_get_num_threads();
+        float *mine = dgain ? partials + (int64_t)omp_get_thread_num() * width : NULL;
+        if (mine) memset(mine, 0, width * sizeof(float));
 #pragma omp for schedule(static)
         for (int64_t i = 0; i < rows; i++) {
             int64_t k = (i / rows_per_member) * dim;
             const float *g = gain + k, *dyi = dy + i * dim, *si = slope + i * dim, *ki = keep ? keep + i * dim : NULL;
-            float *dxi = dx + i * dim, *dl = dlbias + slice + k, *dg = dgain + slice + k, *db = dbias + slice + k;
-            float v[dim], m = mean[i], s = rstd[i], sum_d = 0.0f, sum_dx = 0.0f, centred[group ? dim : 1];
+            float *dxi = dx + i * dim;
+            float *dl = mine ? mine + k : NULL, *dg = mine ? mine + per_param + k : NULL;
+            float *db = mine ? mine + 2 * per_param + k : NULL;
+            float v[dim], m = mean[i], s = rstd[i], sum_d, sum_dx, centred[group ? dim : 1];
             load_row(x + i * dim, lbias + k, ki, v, dim);
             if (group) {  /* dh = y (dy - c), c the group's sum of dy y: the loop below takes dy - c */
                 for (int start = 0; start < dim; start += group) {
@@ -136,16 +167,10 @@ void backward(const float *x, const float *lbias, const float *keep, const float
                 }
                 dyi = centred;
             }
-#pragma omp simd reduction(+ : sum_d, sum_dx)
-            for (int j = 0; j < dim; j++) {
-                float xhat = (v[j] - m) * s, dh = dyi[j] * si[j];
-                dg[j] += dh * xhat;
-                db[j] += dh;
-                float dxhat = dh * g[j];
-                dxi[j] = dxhat;
-                sum_d += dxhat;
-                sum_dx += dxhat * xhat;
-            }
+            if (mine)
+                row_gradients(v, dyi, si, g, m, s, dxi, dg, db, dim, 1, &sum_d, &sum_dx);
+            else  /* inlined with params 0: a loop without the parameter sums (a call kept the test, 2x slower) */
+                row_gradients(v, dyi, si, g, m, s, dxi, NULL, NULL, dim, 0, &sum_d, &sum_dx);
             float mean_d = sum_d / dim, mean_dx = sum_dx / dim;
 #pragma omp simd
             for (int j = 0; j < dim; j++) dxi[j] = s * (dxi[j] - mean_d - (v[j] - m) * s * mean_dx);
@@ -153,8 +178,18 @@ void backward(const float *x, const float *lbias, const float *keep, const float
 #pragma omp simd
                 for (int j = 0; j < dim; j++) dxi[j] *= ki[j];
             }
+            if (mine) {
 #pragma omp simd
-            for (int j = 0; j < dim; j++) dl[j] += dxi[j];
+                for (int j = 0; j < dim; j++) dl[j] += dxi[j];
+            }
+        }  /* the loop's implied barrier: every slice is complete below */
+        if (mine) {
+#pragma omp for schedule(static)
+            for (int64_t j = 0; j < width; j++) {
+                float total = 0.0f;
+                for (int t = 0; t < used; t++) total += partials[t * width + j];
+                out[j / per_param][j % per_param] = total;
+            }
         }
     }
 }

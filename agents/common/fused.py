@@ -59,7 +59,7 @@ def library() -> ctypes.CDLL | None:
     lib = ctypes.CDLL(str(path))
     floats, i64 = ctypes.c_void_p, ctypes.c_int64
     lib.forward.argtypes = [floats] * 9 + [i64, ctypes.c_int, i64]
-    lib.backward.argtypes = [floats] * 12 + [i64, ctypes.c_int, i64, i64, ctypes.c_int, ctypes.c_int]
+    lib.backward.argtypes = [floats] * 13 + [i64, ctypes.c_int, i64, i64, ctypes.c_int, ctypes.c_int]
     lib.layer_norm_simnorm.argtypes = [floats] * 7 + [i64, ctypes.c_int, ctypes.c_int]
     lib.two_hot_decode.argtypes = [floats] * 2 + [i64, ctypes.c_int, ctypes.c_float, ctypes.c_float]
     return lib
@@ -100,17 +100,18 @@ def _forward(x, lbias, keep, gain, bias, slope, y=None):
     return y, mean, rstd
 
 
-def _backward(x, lbias, keep, gain, mean, rstd, slope, dy, group=0):
-    """The gradients of x, lbias, gain and bias: through Mish (``group`` 0, ``slope`` its dMish/dh)
-    or through SimNorm (its ``group``, ``slope`` its output)."""
+def _backward(x, lbias, keep, gain, mean, rstd, slope, dy, group=0, params=True):
+    """The gradients of x and (with ``params``; else Nones) of lbias, gain and bias: through Mish
+    (``group`` 0, ``slope`` its dMish/dh) or through SimNorm (its ``group``, ``slope`` its output)."""
     dy = dy.contiguous()
     rows, dim, per_member, members = _layout(x, gain)
     threads = torch.get_num_threads()  # each thread sums its rows' parameter gradients apart
     dx = torch.empty_like(x)
-    dlbias, dgain, dbias = x.new_zeros(3, threads, members, dim).unbind(0)
-    library().backward(*map(_pointer, (x, lbias, keep, gain, mean, rstd, slope, dy, dx, dlbias, dgain, dbias)),
-                       rows, dim, per_member, members, threads, group)
-    return dx, *(d.sum(0).view_as(gain) for d in (dlbias, dgain, dbias))
+    dlbias, dgain, dbias = (torch.empty_like(gain) for _ in range(3)) if params else (None,) * 3
+    partials = x.new_empty(threads, 3, members, dim) if params else None
+    library().backward(*map(_pointer, (x, lbias, keep, gain, mean, rstd, slope, dy, dx, dlbias, dgain, dbias,
+                                       partials)), rows, dim, per_member, members, threads, group)
+    return dx, dlbias, dgain, dbias
 
 
 class _LayerNormMish(torch.autograd.Function):
@@ -126,7 +127,8 @@ class _LayerNormMish(torch.autograd.Function):
     @staticmethod
     def backward(ctx, dy):
         x, lbias, gain, mean, rstd, slope, keep = ctx.saved_tensors
-        return *_backward(x, lbias, keep, gain, mean, rstd, slope, dy), None
+        params = any(ctx.needs_input_grad[1:4])  # not for detached parameters (the policy objective's Q)
+        return *_backward(x, lbias, keep, gain, mean, rstd, slope, dy, params=params), None
 
 
 # The same kernels as torch operators, for torch.compile's graphs: they call them as opaque kernels,
@@ -203,7 +205,8 @@ class _LayerNormSimNorm(torch.autograd.Function):
     @staticmethod
     def backward(ctx, dy):
         x, lbias, gain, mean, rstd, y = ctx.saved_tensors
-        return *_backward(x, lbias, None, gain, mean, rstd, y, dy, ctx.group), None
+        params = any(ctx.needs_input_grad[1:4])
+        return *_backward(x, lbias, None, gain, mean, rstd, y, dy, ctx.group, params), None
 
 
 def _simnorm_forward(x, lbias, gain, bias, group, y, mean=None, rstd=None):
