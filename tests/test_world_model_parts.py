@@ -1,4 +1,6 @@
 """The shared world-model parts (agents/common) and the TD-MPC2 / TD-MPC agents built on them."""
+import copy
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -284,6 +286,32 @@ def test_ensemble_members_are_independent_networks():
     for k in range(4):  # member k alone gives member k's output
         torch.testing.assert_close(ensemble(x, torch.tensor([k]))[0], out[k])
     assert not torch.allclose(out[0], out[1])
+
+
+def test_the_world_model_switches_modes_as_nn_module_does_and_drops_out_only_while_it_learns(monkeypatch):
+    """WorldModel.train sets the flags itself (nn.Module.train was ~0.4 ms a switch): every module
+    flips, and a deep copy's (MoDem's cloned policy) apart from the original's; the Q ensemble's
+    dropout draws masks inside an update and nowhere else, and the update leaves the model in eval mode."""
+    from agents import make_agent
+
+    agent = make_agent("tdmpc2", OBS, ACTIONS, method_params("tdmpc2", model_size=1, batch_size=8, seed_steps=20),
+                       seed=0)
+    model = agent.model
+    assert not any(m.training for m in model.modules()), "the agent plans in eval mode"
+    assert model.train() is model and all(m.training for m in model.modules())
+    clone = copy.deepcopy(model).eval()
+    assert all(m.training for m in model.modules()) and not any(m.training for m in clone.modules())
+    model.eval()
+    masks = []
+    monkeypatch.setattr(Dropout, "mask", lambda self, x, mask=Dropout.mask: masks.append(x.shape) or mask(self, x))
+    _fill(agent, 40, episode=20)
+    agent.act({"state": np.zeros(43, np.float32)}, explore=True)
+    assert masks == [], "no dropout while planning"
+    agent.update()
+    # the Q ensemble's first layer in the model loss (3 x 8 rows) and in the policy objective (4 x 8),
+    # both in training mode as in the official update; the TD targets run in eval mode
+    assert masks == [(2, 24, 384), (2, 32, 384)]
+    assert not any(m.training for m in model.modules())
 
 
 def test_target_ema_moves_by_tau():
