@@ -113,9 +113,10 @@ void forward(const float *x, const float *lbias, const float *keep, const float 
 /* A row's first backward pass: dh = dy slope, dxhat = dh gain into dx, the sums of dxhat and of
  * dxhat xhat that LayerNorm's gradient needs and, with `params` (a constant where it is called, so
  * each call is its own vector loop), the row's share of d gain and d bias. */
-static inline __attribute__((always_inline)) void row_gradients(const float *v, const float *dy, const float *slope, const float *g, float m,
-                                 float s, float *dx, float *dg, float *db, int dim, int params, float *sum_d,
-                                 float *sum_dx) {
+static inline __attribute__((always_inline)) void row_gradients(const float *v, const float *dy, const float *slope,
+                                                                const float *g, float m, float s, float *dx, float *dg,
+                                                                float *db, int dim, int params, float *sum_d,
+                                                                float *sum_dx) {
     float total_d = 0.0f, total_dx = 0.0f;
 #pragma omp simd reduction(+ : total_d, total_dx)
     for (int j = 0; j < dim; j++) {

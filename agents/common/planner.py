@@ -49,21 +49,24 @@ class MPPI:
 
     def rollout(self, model, z: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(N, L) latents or one (1, L) for all, (H, N, A) action sequences -> the (N, 1) discounted
-        sums of the H rewards and the (N, L) latents after them. The latents are rolled out first;
-        then the first step's rewards come from one call and all later steps' from another (their
-        latents stacked)."""
-        horizon = actions.shape[0]
+        sums of the H rewards and the (N, L) latents after them: the latents rolled out, then
+        ``returns``."""
         zs = [model.next(z, actions[0])]
-        for t in range(1, horizon):
+        for t in range(1, actions.shape[0]):
             zs.append(model.next(zs[-1], actions[t]))
+        return self.returns(model, z, zs, actions), zs[-1]
+
+    def returns(self, model, z: torch.Tensor, zs: list[torch.Tensor], actions: torch.Tensor) -> torch.Tensor:
+        """The discounted sums of the rewards along latents ``zs`` (the H after ``z``): the first
+        step's from one call, all later steps' from another (their latents stacked)."""
         rewards = [model.reward(z, actions[0])]
-        if horizon > 1:
+        if len(zs) > 1:
             rewards.extend(model.reward(torch.stack(zs[:-1]), actions[1:]).unbind(0))
         returns, weight = 0.0, 1.0
         for reward in rewards:
             returns = returns + weight * reward
             weight *= self.discount
-        return returns, zs[-1]
+        return returns
 
     def bootstrap(self, model, returns: torch.Tensor, z: torch.Tensor, horizon: int) -> torch.Tensor:
         """H-step returns plus discount^H Q(z_H, pi(z_H)): the values of the sequences."""
@@ -92,12 +95,12 @@ class MPPI:
         n_pi, n = cfg.num_pi_trajs, cfg.num_samples
         actions = torch.empty(horizon, n, self.action_dim, device=device)
         if n_pi:  # the policy prior's own trajectories, fixed over the iterations: rolled out once
-            pz = z.expand(n_pi, -1)
+            pz, prior_zs = z.expand(n_pi, -1), []
             for t in range(horizon):
                 actions[t, :n_pi] = model.pi(pz)[0]
-                if t < horizon - 1:
-                    pz = model.next(pz, actions[t, :n_pi])
-            prior_returns, prior_last = self.rollout(model, z, actions[:, :n_pi])
+                pz = model.next(pz, actions[t, :n_pi])
+                prior_zs.append(pz)
+            prior_returns, prior_last = self.returns(model, z, prior_zs, actions[:, :n_pi]), pz
         std = torch.full((horizon, self.action_dim), cfg.max_std, device=device)
         for _ in range(cfg.iterations):
             noise = self._randn(horizon, n - n_pi, self.action_dim, device=device)
