@@ -1,6 +1,7 @@
 """
 Harness for the OFFICIAL TD-MPC2 agent (nicklashansen/tdmpc2) on CPU, run unmodified by
-    PY official_tdmpc2_harness.py DIR [SIZE]          speed at model size SIZE (default 5; python -m platform.bench.tdmpc2)
+    PY official_tdmpc2_harness.py DIR [SIZE]          speed at model size SIZE (default 5; python -m platform.bench.tdmpc2),
+                                                      and over its own matrix products (matmul_floor.py)
     PY official_tdmpc2_harness.py DIR parity IN OUT   parity (python -m platform.bench.parity)
 DIR: a checkout's tdmpc2/ folder; PY: a venv with torch 2.13.0 and tensordict 0.12.4. The project
 never imports the official code; ``platform.bench.parity`` imports only ``trace_after`` from here.
@@ -142,17 +143,30 @@ def speed(source, model_size=5):
     agent = official_agent_mod.TDMPC2(cfg)
     print("official params", agent.model.total_params)
 
+    # Its own matrix products, recorded and replayed alone right after each timed call, as ours are
+    # (matmul_floor.py, beside this script): the official code's time over them, free of the drift.
+    import matmul_floor
+
+    def timed(fn, n_warm, n_rep):
+        """ms of each call, and each call's ratio to the replay of its products just after it."""
+        for _ in range(n_warm):
+            fn()
+        products = matmul_floor.record(fn)
+        replay, ms, ratios = matmul_floor.replayer(products), [], []
+        for _ in range(n_rep):
+            t = time.perf_counter()
+            fn()
+            ms.append((time.perf_counter() - t) * 1e3)
+            t = time.perf_counter()
+            replay()
+            ratios.append(ms[-1] / ((time.perf_counter() - t) * 1e3))
+        return ms, ratios, matmul_floor.flops(products) / 1e9
+
     # ------------------------------------------------ planning (agent.act)
     obs = torch.randn(43)
-    n_warm, n_rep = 2, 8
-    for _ in range(n_warm):
-        agent.act(obs, t0=False, eval_mode=False)
-    plan_times = []
-    for _ in range(n_rep):
-        t = time.perf_counter()
-        a = agent.act(obs, t0=False, eval_mode=False)
-        plan_times.append((time.perf_counter() - t) * 1e3)
+    a = agent.act(obs, t0=False, eval_mode=False)
     assert a.shape == (cfg.action_dim,)
+    plan_times, plan_ratios, plan_gflop = timed(lambda: agent.act(obs, t0=False, eval_mode=False), 2, 8)
 
     # ------------------------------------------------ one gradient update (agent._update)
     H, B = cfg.horizon, cfg.batch_size
@@ -162,19 +176,17 @@ def speed(source, model_size=5):
         rew = torch.randn(H, B, 1)
         term = torch.zeros(H, B, 1)
         return o, act, rew, term
-    u_warm, u_rep = 2, 5
-    for _ in range(u_warm):
-        agent._update(*batch())
-    upd_times = []
-    for _ in range(u_rep):
-        b = batch()
-        t = time.perf_counter()
-        info = agent._update(*b)
-        upd_times.append((time.perf_counter() - t) * 1e3)
+    b = batch()
+    info = agent._update(*b)
     assert torch.isfinite(info["total_loss"]), info
+    upd_times, upd_ratios, upd_gflop = timed(lambda: agent._update(*b), 2, 5)
 
     print("official plan_ms %.2f" % statistics.median(plan_times))
     print("official update_ms %.2f" % statistics.median(upd_times))
+    print("official plan_over_own %.3f" % statistics.median(plan_ratios))  # over its own products
+    print("official update_over_own %.3f" % statistics.median(upd_ratios))
+    print("official plan_own_gflop %.3f" % plan_gflop)
+    print("official update_own_gflop %.3f" % upd_gflop)
     print("# plan_ms samples:", " ".join("%.1f" % x for x in plan_times),
           "| median %.2f" % statistics.median(plan_times))
     print("# update_ms samples:", " ".join("%.1f" % x for x in upd_times),

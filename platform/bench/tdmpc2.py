@@ -15,7 +15,9 @@ on CUDA), timed after its compilation. On the CPU every size also gets a ``floor
 products that our plan and update perform (recorded from one call each, forward and backward),
 timed alone on random operands of the same shapes (``matmul_floor.py``); each row then reads as
 ours / official / floor. Every timed call of ours is followed by its floor, and each ``/ floor``
-line is the median of those pairs' ratios, so the machine's drift over minutes cancels out.
+line is the median of those pairs' ratios, so the machine's drift over minutes cancels out. The
+official harness does the same with the official code's own products, so each run also prints the
+official code's time over them and what it implies: the ratio to our floor that 2x over official asks.
 """
 from __future__ import annotations
 
@@ -138,6 +140,13 @@ def table(model_size: int, args) -> None:
                       for i in range(1, args.official_rounds + 1)]
             print(f"speed-up over official, {k}: median {statistics.median(ratios):.2f}x of "
                   f"{', '.join(f'{r:.2f}x' for r in ratios)} (each official run against ours before and after it)")
+            own = [named[f"official ({i})"][f"{k}_over_own"] for i in range(1, args.official_rounds + 1)]
+            gflop = named["official (1)"][f"{k}_own_gflop"]
+            print(f"official / its own products ({gflop:.2f} GFLOP), {k}: median {statistics.median(own):.2f}x of "
+                  f"{', '.join(f'{r:.2f}x' for r in own)} (each call against its products replayed just after it)")
+            if floor:  # ours <= official / 2 = own ratio x its products' time / 2, at one GFLOP/s for both
+                print(f"  so 2x over official asks ours / floor <= "
+                      f"{statistics.median(own) * gflop / floor[k][1] / 2:.2f}x ({floor[k][1]:.2f} GFLOP ours)")
             if args.compile:  # measured once, after the official runs
                 official = statistics.median(named[f"official ({i})"][f"{k}_ms"] for i in range(1, args.official_rounds + 1))
                 print(f"speed-up over official, {k}, compiled: {official / named['ours compiled'][f'{k}_ms']:.2f}x "
