@@ -148,25 +148,25 @@ def speed(source, model_size=5):
     import matmul_floor
 
     def timed(fn, n_warm, n_rep):
-        """ms of each call, and each call's ratio to the replay of its products just after it."""
+        """ms of each call, each call's ratio to the replay of its products just after it, their
+        GFLOP, and the last call's result."""
         for _ in range(n_warm):
             fn()
         products = matmul_floor.record(fn)
         replay, ms, ratios = matmul_floor.replayer(products), [], []
         for _ in range(n_rep):
             t = time.perf_counter()
-            fn()
+            out = fn()
             ms.append((time.perf_counter() - t) * 1e3)
             t = time.perf_counter()
             replay()
             ratios.append(ms[-1] / ((time.perf_counter() - t) * 1e3))
-        return ms, ratios, matmul_floor.flops(products) / 1e9
+        return ms, ratios, matmul_floor.flops(products) / 1e9, out
 
     # ------------------------------------------------ planning (agent.act)
     obs = torch.randn(43)
-    a = agent.act(obs, t0=False, eval_mode=False)
+    plan_times, plan_ratios, plan_gflop, a = timed(lambda: agent.act(obs, t0=False, eval_mode=False), 2, 8)
     assert a.shape == (cfg.action_dim,)
-    plan_times, plan_ratios, plan_gflop = timed(lambda: agent.act(obs, t0=False, eval_mode=False), 2, 8)
 
     # ------------------------------------------------ one gradient update (agent._update)
     H, B = cfg.horizon, cfg.batch_size
@@ -177,9 +177,8 @@ def speed(source, model_size=5):
         term = torch.zeros(H, B, 1)
         return o, act, rew, term
     b = batch()
-    info = agent._update(*b)
+    upd_times, upd_ratios, upd_gflop, info = timed(lambda: agent._update(*b), 2, 5)
     assert torch.isfinite(info["total_loss"]), info
-    upd_times, upd_ratios, upd_gflop = timed(lambda: agent._update(*b), 2, 5)
 
     print("official plan_ms %.2f" % statistics.median(plan_times))
     print("official update_ms %.2f" % statistics.median(upd_times))
