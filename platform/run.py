@@ -7,6 +7,7 @@ is skipped and an unfinished one continues from its last checkpoint, in the same
 """
 from __future__ import annotations
 
+import gc
 import logging
 import socket
 import sys
@@ -34,6 +35,12 @@ def _device(requested: str) -> str:
     import torch
 
     return "cuda" if torch.cuda.is_available() else "cpu"
+
+
+def _fast_exit() -> None:
+    """For a process whose work is done: torch, MLflow and SQLAlchemy leave millions of objects that
+    the interpreter's last collection walks at exit (~2 s of CPU); frozen, it skips them (~0.3 s)."""
+    gc.freeze()
 
 
 def _log_traceback() -> str:
@@ -136,6 +143,8 @@ def main(cfg: DictConfig) -> float:
     log.info("run %s finished in experiment '%s' | browse: %s | figures: make figures EXPERIMENT=%s "
              "-> reports/figures/index.md", run.run_id, cfg.tracking.experiment, ui,
              cfg.tracking.experiment)
+    if launcher != "local":  # submitit's one job per process; the local launcher may run another job next
+        _fast_exit()
     return success
 
 
@@ -154,3 +163,4 @@ if __name__ == "__main__":
         raise
     finally:
         tracking.finish_parents(parents, status)
+        _fast_exit()

@@ -118,8 +118,9 @@ def test_ablation_multirun_logs_every_job(tmp_path):
         ["haptic", "window_1", "window_2", "window_4", "window_6", "window_10"])
     for run in runs:
         window = run.data.params["env.haptics.window"]
-        # The values the agent used, not the config's nulls: size 1's widths, the heuristic discount.
-        assert (run.data.params["method.mlp_dim"], run.data.params["method.discount"]) == ("384", "0.95")
+        # The values the agent used, not the config's nulls: size 1's ensemble, the heuristic discount.
+        assert (run.data.params["method.num_q"], run.data.params["method.discount"]) == ("2", "0.95")
+        assert run.data.params["method.mlp_dim"] == "128"  # the smoke budget's width
         assert run.data.params["env.haptics.enabled"] == ("False" if run.data.tags["ablation"] == "haptic" else "True")
         if run.data.tags["ablation"] != "haptic":
             assert run.data.tags["ablation"] == f"window_{window}"

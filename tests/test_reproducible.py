@@ -50,7 +50,7 @@ def test_the_saved_config_is_the_effective_one_and_matches_the_params(tmp_path):
     assert result.returncode == 0, result.stderr[-3000:]
     saved = OmegaConf.load(out / ".hydra" / "config.yaml")
     assert saved.method.haptic_dim == 32 and saved.method.model_size == 1   # the smoke budget, applied
-    assert saved.method.latent_dim == 128 and saved.method.discount == 0.95  # derived values, filled in
+    assert saved.method.num_enc_layers == 2 and saved.method.discount == 0.95  # derived values, filled in
     run = MlflowClient(uri).search_runs([MlflowClient(uri).get_experiment_by_name("peg_insertion_side").experiment_id], JOB_RUNS)[0]
     params = run.data.params
     for key, value in flatten(OmegaConf.to_container(saved)).items():

@@ -452,7 +452,12 @@ def test_the_values_tdmpc2_derives_are_filled_in_before_they_are_logged():
     cfg = compose(["method=cgthwm", "budget=smoke"])
     apply_budget(cfg)
     params = resolved_params("cgthwm", OmegaConf.to_container(cfg.method, resolve=True))
-    assert (params["enc_dim"], params["mlp_dim"], params["latent_dim"], params["num_q"]) == (256, 384, 128, 2)
+    assert (params["enc_dim"], params["mlp_dim"], params["latent_dim"]) == (64, 128, 64)  # smoke's own widths
+    assert (params["num_enc_layers"], params["num_q"]) == (2, 2)  # size 1's, filled in
+    hour = compose(["method=cgthwm", "budget=cpu_hour"])
+    apply_budget(hour)
+    widths = resolved_params("cgthwm", OmegaConf.to_container(hour.method, resolve=True))
+    assert (widths["enc_dim"], widths["mlp_dim"], widths["latent_dim"]) == (256, 384, 128)  # all size 1's
     assert params["discount"] == 0.95 and params["seed_steps"] == 100  # 100-step episodes; smoke's seed phase
     paper = resolved_params("tdmpc2", OmegaConf.to_container(compose(["method=tdmpc2"]).method, resolve=True))
     assert paper["mlp_dim"] == 512 and paper["seed_steps"] == 1000 and None not in paper.values()

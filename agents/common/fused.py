@@ -65,9 +65,14 @@ def library() -> ctypes.CDLL | None:
     return lib
 
 
-@torch.compiler.assume_constant_result  # torch.compile takes its value at tracing, not the build inside it
 def _built() -> bool:
     return library() is not None
+
+
+def before_compile() -> None:
+    """torch.compile must take ``_built``'s value at tracing, not trace the build inside it. Marking
+    it imports torch._dynamo (~2 s), so only a run that compiles does it (it marks ``_built`` itself)."""
+    torch.compiler.assume_constant_result(_built)
 
 
 def usable(x: torch.Tensor) -> bool:

@@ -271,7 +271,10 @@ def mlp(in_dim: int, hidden: list[int], out_dim: int, out_act: nn.Module | None 
 
 def maybe_compile(fn, mode: str | None):
     """``fn`` itself when ``mode`` is None, else ``torch.compile(fn, mode=mode)`` (the GPU path)."""
-    return fn if mode is None else torch.compile(fn, mode=mode)
+    if mode is None:
+        return fn
+    fused.before_compile()
+    return torch.compile(fn, mode=mode)
 
 
 def soft_update(target: nn.Module, source: nn.Module, tau: float) -> None:

@@ -8,10 +8,12 @@ method_overrides:          # per-method values that must shrink with the budget 
   sac: {learning_starts: 100, batch_size: 64}
   ppo: {n_steps: 100, batch_size: 50, n_epochs: 2}
   cgthwm: {haptic_dim: 32}
-  tdmpc2: {model_size: 1, seed_steps: 100, iterations: 2, num_samples: 64, num_elites: 8, num_pi_trajs: 4,
-           batch_size: 32}
+  # toy widths, not size 1's (384 / 128): most of a smoke job's compute is its updates, and it learns nothing
+  tdmpc2: {model_size: 1, enc_dim: 64, mlp_dim: 128, latent_dim: 64, seed_steps: 100, iterations: 2,
+           num_samples: 64, num_elites: 8, num_pi_trajs: 4, batch_size: 32}
   modem: {bc_iterations: 20}   # and TD-MPC2's values above (DEMO³ too, through MoDem)
-  tdmpc: {seed_steps: 100, iterations: 2, num_samples: 64, num_elites: 8, batch_size: 32}
+  tdmpc: {latent_dim: 32, mlp_dim: 128, enc_dim: 64, seed_steps: 100, iterations: 2, num_samples: 64, num_elites: 8,
+          batch_size: 32}
 curriculum_overrides:      # a stage evaluation per episode and no dwell: a few episodes exercise every rule
   {episodes_per_evaluation: 1, window: 1, m_of_k: 1, dwell_steps: 0, smoothing_steps: 100,
    configurations_per_bucket: 2}
