@@ -273,3 +273,32 @@ def test_evaluation_reports_each_tier_on_the_same_objects_and_poses_in_every_env
     hard_only = make_env(compose(["env=complex_peg_hole", "env.task_kwargs.dataset_size=300",
                                   "env.task_kwargs.tier=hard", "env.haptics.enabled=false"]).env)
     assert hard_only.tiers == {"hard": 1.0}
+
+
+def test_the_kept_hole_and_goal_frames_follow_the_box_and_the_reward_reads_this_steps_grasp_and_roll():
+    """The env keeps the kinematic box's frames between its moves (_box_frames): they must equal the
+    original's freshly composed ones after steps, after the box is moved, and after a reset that
+    loads another object."""
+    from mani_skill.envs.tasks.tabletop.peg_insertion_side import PegInsertionSideEnv
+
+    env = _task(build_table(3000, seed=0).sample(4, random_state=5))
+    base = env.unwrapped
+
+    def assert_frames_are_the_originals():
+        for name in ("box_hole_pose", "goal_pose"):
+            fresh = getattr(PegInsertionSideEnv, name).fget(base).raw_pose
+            torch.testing.assert_close(getattr(base, name).raw_pose, fresh, rtol=0, atol=0)
+
+    rng = np.random.default_rng(0)
+    for seed in (0, 1):  # a reset with another object: new offsets, new box pose
+        env.reset(seed=seed)
+        assert_frames_are_the_originals()
+        for _ in range(3):
+            _, reward, _, _, info = env.step(rng.uniform(-1, 1, 7).astype(np.float32))
+            assert_frames_are_the_originals()
+            assert bool(info["grasped"][0]) == bool(base.agent.is_grasping(base.peg, max_angle=20)[0])
+            torch.testing.assert_close(info["roll_error"], base.roll_error())
+        pose = base.box.pose
+        base.box.set_pose(Pose.create_from_pq(pose.p + torch.tensor([0.0, 0.05, 0.02]), pose.q))
+        assert_frames_are_the_originals()
+    env.close()

@@ -369,6 +369,19 @@ def _fill(buffer_or_agent, steps: int, episode: int, seed: int = 0, reward_scale
         obs = {"state": rng.standard_normal(43).astype(np.float32)} if done else next_obs
 
 
+@pytest.mark.parametrize("mode", [torch.enable_grad, torch.no_grad, torch.inference_mode])
+def test_the_floor_records_every_product_in_every_grad_mode(mode):
+    """The bench's floor: a plan runs in inference mode, where linear reaches the recorder whole."""
+    from platform.bench.matmul_floor import flops, record
+
+    torch.manual_seed(0)
+    net, ensemble = mlp(10, [32, 32], 5), mlp(10, [32], 3, members=2)
+    x = torch.randn(4, 7, 10)  # 28 rows
+    with mode():
+        products = record(lambda: (net(x), ensemble(x)))
+    assert flops(products) == 2 * 28 * (10 * 32 + 32 * 32 + 32 * 5) + 2 * 2 * 28 * (10 * 32 + 32 * 3)
+
+
 def test_replay_samples_whole_sub_trajectories_of_one_episode():
     buffer = ReplayBuffer(50, {"state": (2,)}, 1, horizon=3, seed=0)
     for episode in range(9):  # wraps the 50 slots; episodes of 7 transitions, 8 observations

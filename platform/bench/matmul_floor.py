@@ -1,7 +1,8 @@
 """The arithmetic floor of a piece of work: the time of its matrix products alone.
 
 ``record(fn)`` runs ``fn`` once under a dispatch mode that notes every matrix product the CPU is
-asked for (mm, addmm, bmm, baddbmm, forward and backward alike), with its operand shapes;
+asked for (mm, addmm, bmm, baddbmm, forward and backward alike, and linear, which inference mode
+does not decompose first), with its operand shapes;
 ``replayer(products)`` gives a callable that runs just those products on random operands of the
 same shapes (made once), back to back, in the same process and thread settings, to be timed.
 What a plan or an update costs beyond that is everything else: elementwise work, reductions,
@@ -22,7 +23,11 @@ class _Recorder(TorchDispatchMode):
         self.products: list[tuple[str, tuple]] = []
 
     def __torch_dispatch__(self, func, types, args=(), kwargs=None):
-        if func in MATMULS:
+        if func is torch.ops.aten.linear.default:  # inference mode dispatches linear before it decomposes
+            x, weight, bias = (*args, None)[:3]
+            operands = (tuple(x.reshape(-1, x.shape[-1]).shape), tuple(weight.t().shape))
+            self.products.append(("mm", operands) if bias is None else ("addmm", (tuple(bias.shape), *operands)))
+        elif func in MATMULS:
             shapes = tuple(tuple(a.shape) for a in args if isinstance(a, torch.Tensor))
             self.products.append((MATMULS[func], shapes))
         return func(*args, **(kwargs or {}))

@@ -14,7 +14,7 @@ half-range, so [0, 1] is the original's distribution and [2/3, 1] its outer thir
 
 ``evaluate()`` adds stage indicators (``stage_indicators``): ``grasped``, ``aligned`` (grasped, the
 head on the hole axis and the peg along it, at most ALIGN_STANDOFF before the face) and ``stage``
-(0 none, 1 grasped, 2 aligned, 3 success).
+(0 none, 1 grasped, 2 aligned, 3 success); and ``roll_error``, which ComplexPeg-Hole's reward reads.
 """
 from __future__ import annotations
 
@@ -91,6 +91,7 @@ class PerturbedPegInsertionSideEnv(PegInsertionSideEnv):
         if finger_coupling not in FINGER_COUPLINGS:
             raise ValueError(f"unknown finger_coupling {finger_coupling!r}; choose one of {', '.join(FINGER_COUPLINGS)}")
         self.finger_coupling = finger_coupling
+        self._frames_key = None  # see _box_frames
         super().__init__(*args, **kwargs)
 
     def _load_agent(self, options: dict):
@@ -120,15 +121,37 @@ class PerturbedPegInsertionSideEnv(PegInsertionSideEnv):
         """(N,) rotations about the hole axis that map the section onto itself; 0: any (round)."""
         return np.zeros(self.num_envs)
 
-    def roll_aligned(self) -> torch.Tensor | bool:
-        """The rotation about the hole axis is right (a round peg's always is)."""
-        return True
+    def roll_error(self) -> torch.Tensor:
+        """(N,) rad of the peg's rotation about the hole axis away from an aligned one: 0 for a round peg."""
+        return torch.zeros(self.num_envs, device=self.device)
+
+    def _box_frames(self) -> tuple[Pose, Pose, Pose, Pose]:
+        """The hole's pose, its inverse, the goal (the peg's pose with its head at the hole) and its
+        inverse. The box is kinematic, so they change only when something sets its pose (a reset, a
+        state load, the insertion tier's lift), yet the original composes them from quaternions at
+        every read, ~8 times a step at 0.5-1.5 ms each on the CPU: kept while the box's pose and the
+        hole's and head's offsets stay what they were."""
+        key = torch.cat([self.box.pose.raw_pose, self.box_hole_offsets.raw_pose.expand(self.num_envs, -1),
+                         self.peg_head_offsets.raw_pose.expand(self.num_envs, -1)], dim=1)
+        if self._frames_key is None or not torch.equal(self._frames_key, key):
+            hole, goal = super().box_hole_pose, super().goal_pose
+            self._frames, self._frames_key = (hole, hole.inv(), goal, goal.inv()), key
+        return self._frames
+
+    @property
+    def box_hole_pose(self) -> Pose:
+        return self._box_frames()[0]
+
+    @property
+    def goal_pose(self) -> Pose:
+        return self._box_frames()[2]
 
     def evaluate(self):
-        info = super().evaluate()
-        peg_in_hole = (self.box_hole_pose.inv() * self.peg.pose).to_transformation_matrix()
-        head_in_hole = (self.box_hole_pose.inv() * self.peg_head_pose).p
-        grasped = self.agent.is_grasping(self.peg, max_angle=20)
+        info = super().evaluate()  # the original's: success, and the head in the hole's frame
+        peg_in_hole = (self._box_frames()[1] * self.peg.pose).to_transformation_matrix()
+        grasped = self.agent.is_grasping(self.peg, max_angle=20)  # the dense reward's grasp, kept in info
+        roll = info["roll_error"] = self.roll_error()
         info["grasped"], info["aligned"], info["stage"] = stage_indicators(
-            grasped, head_in_hole, peg_in_hole[:, 0, 0], self.hole_half_depths(), info["success"], self.roll_aligned())
+            grasped, info["peg_head_pos_at_hole"], peg_in_hole[:, 0, 0], self.hole_half_depths(), info["success"],
+            roll < ALIGN_ANGLE_TOLERANCE)
         return info

@@ -21,7 +21,7 @@ from mani_skill.utils.structs import Actor, Pose
 from shapely import affinity
 
 from platform.tasks.complex_peg_hole.dataset import TIERS, annotation_vector, build_table, geometry_of, mesh_files
-from platform.tasks.peg_insertion import ALIGN_ANGLE_TOLERANCE, PerturbedPegInsertionSideEnv
+from platform.tasks.peg_insertion import PerturbedPegInsertionSideEnv
 
 # Rotations about the hole axis that map a section onto itself (0: any, no alignment needed).
 SYMMETRY = {"circle": 0.0, "triangle": 2 * np.pi / 3, "square": np.pi / 2, "rectangle": np.pi,
@@ -182,8 +182,9 @@ class ComplexPegHoleEnv(PerturbedPegInsertionSideEnv):
             self.box.set_pose(Pose.create_from_pq(positions, quats))
 
     def has_peg_inserted(self):
-        head_in_hole = (self.box_hole_pose.inv() * self.peg_head_pose).p
-        inner = (self.box_hole_pose.inv() * self.peg.pose * self.peg_head_inner_offsets).p.cpu().numpy()
+        peg_in_hole = self._box_frames()[1] * self.peg.pose
+        head_in_hole = (peg_in_hole * self.peg_head_offsets).p
+        inner = (peg_in_hole * self.peg_head_inner_offsets).p.cpu().numpy()
         inside = torch.tensor([path.contains_point(p[1:]) for path, p in zip(self.hole_paths, inner)],
                               device=head_in_hole.device)
         return (head_in_hole[:, 0] >= -INSERTED_DEPTH) & inside, head_in_hole
@@ -203,12 +204,10 @@ class ComplexPegHoleEnv(PerturbedPegInsertionSideEnv):
     def symmetry_periods(self) -> np.ndarray:
         return self.symmetry.cpu().numpy()
 
-    def roll_aligned(self) -> torch.Tensor:
-        return self.roll_error() < ALIGN_ANGLE_TOLERANCE  # 0 where the section has no symmetry period
-
     def roll_error(self) -> torch.Tensor:
-        """The peg's rotation about the hole axis away from the nearest aligned one (rad)."""
-        relative = (self.goal_pose.inv() * self.peg.pose).to_transformation_matrix()[:, :3, :3]
+        """The peg's rotation about the hole axis away from the nearest aligned one (rad); 0 where the
+        section has no symmetry period."""
+        relative = (self._box_frames()[3] * self.peg.pose).to_transformation_matrix()[:, :3, :3]
         angle = torch.atan2(relative[:, 2, 1], relative[:, 1, 1])
         period = self.symmetry.to(angle.device)
         wrapped = torch.remainder(angle + period / 2, torch.where(period > 0, period, 1.0)) - period / 2
@@ -218,9 +217,7 @@ class ComplexPegHoleEnv(PerturbedPegInsertionSideEnv):
         # The original's stages (reach, grasp, align, insert) are already in the hole's frame;
         # alignment also asks for the right rotation about the axis, insertion requires it.
         reward = super().compute_dense_reward(obs, action, info)
-        roll = self.roll_error()
-        is_grasped = self.agent.is_grasping(self.peg, max_angle=20)
-        reward = reward + 1.0 * (1 - torch.tanh(4.0 * roll)) * is_grasped
+        reward = reward + 1.0 * (1 - torch.tanh(4.0 * info["roll_error"])) * info["grasped"]  # from evaluate()
         reward[info["success"]] = 11
         return reward
 
