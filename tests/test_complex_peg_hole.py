@@ -294,7 +294,7 @@ def test_the_kept_hole_and_goal_frames_follow_the_box_and_the_reward_reads_this_
         env.reset(seed=seed)
         assert_frames_are_the_originals()
         for _ in range(3):
-            _, reward, _, _, info = env.step(rng.uniform(-1, 1, 7).astype(np.float32))
+            info = env.step(rng.uniform(-1, 1, 7).astype(np.float32))[-1]
             assert_frames_are_the_originals()
             assert bool(info["grasped"][0]) == bool(base.agent.is_grasping(base.peg, max_angle=20)[0])
             torch.testing.assert_close(info["roll_error"], base.roll_error())

@@ -371,7 +371,8 @@ def _fill(buffer_or_agent, steps: int, episode: int, seed: int = 0, reward_scale
 
 @pytest.mark.parametrize("mode", [torch.enable_grad, torch.no_grad, torch.inference_mode])
 def test_the_floor_records_every_product_in_every_grad_mode(mode):
-    """The bench's floor: a plan runs in inference mode, where linear reaches the recorder whole."""
+    """The bench's floor counts every product: under inference mode linear reaches the recorder whole,
+    before it decomposes into mm or addmm."""
     from platform.bench.matmul_floor import flops, record
 
     torch.manual_seed(0)

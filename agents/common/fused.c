@@ -79,8 +79,8 @@ static inline void row_moments(const float *v, int dim, float *mean, float *rstd
 }
 
 /* y = Mish(LayerNorm((x + lbias) keep) gain + bias), keep (rows x dim) the dropout multiplier or NULL;
- * y may be x. mean and rstd (rows) are written for the backward pass, and so is slope = dMish/dh
- * (rows x dim) unless it is NULL (no gradient needed): the backward then needs no exp and no division. */
+ * y may be x. For the backward pass, mean and rstd (rows) are written unless NULL, and so is slope =
+ * dMish/dh (rows x dim) unless NULL: the backward then needs no exp and no division. */
 void forward(const float *x, const float *lbias, const float *keep, const float *gain, const float *bias,
              float *y, float *mean, float *rstd, float *slope, int64_t rows, int dim, int64_t rows_per_member) {
 #pragma omp parallel for schedule(static) if (rows * dim >= PARALLEL_MIN)
@@ -90,7 +90,7 @@ void forward(const float *x, const float *lbias, const float *keep, const float 
         float v[dim], *yi = y + i * dim, m, s;
         load_row(x + i * dim, lbias + k, keep ? keep + i * dim : NULL, v, dim);
         row_moments(v, dim, &m, &s);
-        mean[i] = m, rstd[i] = s;
+        if (mean) mean[i] = m, rstd[i] = s;
         if (slope == NULL) {
 #pragma omp simd
             for (int j = 0; j < dim; j++) {

@@ -80,7 +80,7 @@ def usable(x: torch.Tensor) -> bool:
     inductor's own fusion of these ops into their neighbours makes a faster plan (1.24x the matrix
     products' floor at size 1, against 1.31x calling the kernel), its backward a slower update
     (1.53x against 1.42x)."""
-    return (x.device.type == "cpu" and x.dtype == torch.float32 and _built()
+    return (x.is_cpu and x.dtype == torch.float32 and _built()
             and (torch.is_grad_enabled() or not torch.compiler.is_compiling()))
 
 
@@ -96,11 +96,12 @@ def _pointer(t: torch.Tensor | None) -> int | None:
     return None if t is None else t.data_ptr()
 
 
-def _forward(x, lbias, keep, gain, bias, slope, y=None):
+def _forward(x, lbias, keep, gain, bias, slope, y=None, stats=True):
     """y (into ``y`` if given, which may be ``x``; and, where ``slope`` is a tensor, dMish/dh into
-    it); the row means and 1 / std."""
+    it); the row means and 1 / std, or Nones without ``stats`` (no backward to come)."""
     rows, dim, per_member, _ = _layout(x, gain)
-    y, mean, rstd = torch.empty_like(x) if y is None else y, x.new_empty(rows), x.new_empty(rows)
+    y = torch.empty_like(x) if y is None else y
+    mean, rstd = (x.new_empty(rows), x.new_empty(rows)) if stats else (None, None)
     library().forward(*map(_pointer, (x, lbias, keep, gain, bias, y, mean, rstd, slope)), rows, dim, per_member)
     return y, mean, rstd
 
@@ -194,7 +195,7 @@ def linear_bias_layer_norm_mish(x: torch.Tensor, lbias: torch.Tensor, gain: torc
         return _layer_norm_mish_op(x, lbias, gain, bias, keep, grad)[0]
     if grad:
         return _LayerNormMish.apply(x, lbias, gain, bias, keep)
-    return _forward(x, lbias, keep, gain, bias, None, x if in_place else None)[0]
+    return _forward(x, lbias, keep, gain, bias, None, x if in_place else None, stats=False)[0]
 
 
 class _LayerNormSimNorm(torch.autograd.Function):

@@ -89,7 +89,9 @@ class Dropout(nn.Module):
 
 
 def _params(layer: nn.Module, members: torch.Tensor | None, detach: bool):
-    weight, bias = layer.weight, layer.bias
+    # From the dict itself: nn.Module.__getattr__ costs ~2 us a read on the 2-core CPUs (a failed lookup
+    # first), a tenth of a small layer's call, and a plan makes ~100 layer calls.
+    weight, bias = layer._parameters["weight"], layer._parameters["bias"]
     if members is not None:
         weight, bias = weight[members], bias[members]
     return (weight.detach(), bias.detach()) if detach else (weight, bias)
@@ -211,22 +213,23 @@ class Block(nn.Module):
         self.norm_simnorm = norm and isinstance(act, SimNorm) and members is None
 
     def forward(self, x, members: torch.Tensor | None = None, detach: bool = False) -> torch.Tensor:
-        x, weight, lbias = self.linear.fold(x, *_params(self.linear, members, detach))
+        parts = self._modules  # read once: see _params
+        linear, dropout, norm, act = parts["linear"], parts.get("dropout"), parts.get("norm"), parts["act"]
+        x, weight, lbias = linear.fold(x, *_params(linear, members, detach))
         if self.norm_mish and fused.usable(x.a if isinstance(x, Pair) else x):
-            x = self.linear.product(x, weight)
-            keep = self.dropout.mask(x) if self.dropout is not None and self.dropout.training else None
-            return fused.linear_bias_layer_norm_mish(x, lbias, *_params(self.norm, members, detach), keep,
+            x = linear.product(x, weight)
+            keep = dropout.mask(x) if dropout is not None and dropout.training else None
+            return fused.linear_bias_layer_norm_mish(x, lbias, *_params(norm, members, detach), keep,
                                                      in_place=True)  # x: this block's own temporary
         if self.norm_simnorm and not isinstance(x, Pair) and fused.usable(x) and not torch.compiler.is_compiling():
-            norm = self.norm
-            return fused.linear_bias_layer_norm_simnorm(self.linear.product(x, weight), lbias, norm.weight, norm.bias,
-                                                        self.act.group)
-        x = self.linear.product(x, weight, lbias)
-        if self.dropout is not None:
-            x = self.dropout(x)
-        if self.norm is not None:
-            x = self.norm(x, members, detach)
-        return self.act(x)
+            return fused.linear_bias_layer_norm_simnorm(linear.product(x, weight), lbias, *_params(norm, None, False),
+                                                        act.group)
+        x = linear.product(x, weight, lbias)
+        if dropout is not None:
+            x = dropout(x)
+        if norm is not None:
+            x = norm(x, members, detach)
+        return act(x)
 
 
 class MLP(nn.Module):
@@ -240,7 +243,7 @@ class MLP(nn.Module):
         if self.members is not None:
             lead = (x.a if isinstance(x, Pair) else x).shape[:-1]
             x = x.flat() if isinstance(x, Pair) else x.reshape(-1, x.shape[-1])
-        for layer in self.layers:
+        for layer in self._modules["layers"]:  # see _params
             x = layer(x, members, detach)
         return x if self.members is None else x.reshape(x.shape[0], *lead, x.shape[-1])
 

@@ -19,6 +19,7 @@ head on the hole axis and the peg along it, at most ALIGN_STANDOFF before the fa
 from __future__ import annotations
 
 import contextlib
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -85,6 +86,14 @@ def _planar_pose(ranges: dict, offsets: torch.Tensor, height: torch.Tensor) -> P
     return Pose.create_from_pq(p, q)
 
 
+class BoxFrames(NamedTuple):
+    """The kinematic box's frames that the reward and the success test read (kept by _box_frames)."""
+    hole: Pose
+    hole_inv: Pose
+    goal: Pose
+    goal_inv: Pose
+
+
 @register_env("PegInsertionSidePerturbed-v1", max_episode_steps=100)
 class PerturbedPegInsertionSideEnv(PegInsertionSideEnv):
     def __init__(self, *args, finger_coupling: str = "tendon", **kwargs):
@@ -125,7 +134,7 @@ class PerturbedPegInsertionSideEnv(PegInsertionSideEnv):
         """(N,) rad of the peg's rotation about the hole axis away from an aligned one: 0 for a round peg."""
         return torch.zeros(self.num_envs, device=self.device)
 
-    def _box_frames(self) -> tuple[Pose, Pose, Pose, Pose]:
+    def _box_frames(self) -> BoxFrames:
         """The hole's pose, its inverse, the goal (the peg's pose with its head at the hole) and its
         inverse. The box is kinematic, so they change only when something sets its pose (a reset, a
         state load, the insertion tier's lift), yet the original composes them from quaternions at
@@ -135,20 +144,20 @@ class PerturbedPegInsertionSideEnv(PegInsertionSideEnv):
                          self.peg_head_offsets.raw_pose.expand(self.num_envs, -1)], dim=1)
         if self._frames_key is None or not torch.equal(self._frames_key, key):
             hole, goal = super().box_hole_pose, super().goal_pose
-            self._frames, self._frames_key = (hole, hole.inv(), goal, goal.inv()), key
+            self._frames, self._frames_key = BoxFrames(hole, hole.inv(), goal, goal.inv()), key
         return self._frames
 
     @property
     def box_hole_pose(self) -> Pose:
-        return self._box_frames()[0]
+        return self._box_frames().hole
 
     @property
     def goal_pose(self) -> Pose:
-        return self._box_frames()[2]
+        return self._box_frames().goal
 
     def evaluate(self):
         info = super().evaluate()  # the original's: success, and the head in the hole's frame
-        peg_in_hole = (self._box_frames()[1] * self.peg.pose).to_transformation_matrix()
+        peg_in_hole = (self._box_frames().hole_inv * self.peg.pose).to_transformation_matrix()
         grasped = self.agent.is_grasping(self.peg, max_angle=20)  # the dense reward's grasp, kept in info
         roll = info["roll_error"] = self.roll_error()
         info["grasped"], info["aligned"], info["stage"] = stage_indicators(

@@ -182,7 +182,7 @@ class ComplexPegHoleEnv(PerturbedPegInsertionSideEnv):
             self.box.set_pose(Pose.create_from_pq(positions, quats))
 
     def has_peg_inserted(self):
-        peg_in_hole = self._box_frames()[1] * self.peg.pose
+        peg_in_hole = self._box_frames().hole_inv * self.peg.pose
         head_in_hole = (peg_in_hole * self.peg_head_offsets).p
         inner = (peg_in_hole * self.peg_head_inner_offsets).p.cpu().numpy()
         inside = torch.tensor([path.contains_point(p[1:]) for path, p in zip(self.hole_paths, inner)],
@@ -207,7 +207,7 @@ class ComplexPegHoleEnv(PerturbedPegInsertionSideEnv):
     def roll_error(self) -> torch.Tensor:
         """The peg's rotation about the hole axis away from the nearest aligned one (rad); 0 where the
         section has no symmetry period."""
-        relative = (self._box_frames()[3] * self.peg.pose).to_transformation_matrix()[:, :3, :3]
+        relative = (self._box_frames().goal_inv * self.peg.pose).to_transformation_matrix()[:, :3, :3]
         angle = torch.atan2(relative[:, 2, 1], relative[:, 1, 1])
         period = self.symmetry.to(angle.device)
         wrapped = torch.remainder(angle + period / 2, torch.where(period > 0, period, 1.0)) - period / 2
