@@ -1,6 +1,7 @@
 """
 Harness for the OFFICIAL TD-MPC2 agent (nicklashansen/tdmpc2) on CPU, run unmodified by
-    PY official_tdmpc2_harness.py DIR [SIZE]          speed at model size SIZE (default 5; python -m platform.bench.tdmpc2),
+    PY official_tdmpc2_harness.py DIR [SIZE [THREADS]]  speed at model size SIZE (default 5) on THREADS torch
+                                                      threads (default 2; python -m platform.bench.tdmpc2),
                                                       and over its own matrix products (matmul_floor.py)
     PY official_tdmpc2_harness.py DIR parity IN OUT   parity (python -m platform.bench.parity)
 DIR: a checkout's tdmpc2/ folder; PY: a venv with torch 2.13.0 and tensordict 0.12.4. The project
@@ -134,8 +135,8 @@ def make_cfg(MODEL_SIZE, dropout=0.01, model_size=5):
     return cfg
 
 
-def speed(source, model_size=5):
-    torch.set_num_threads(2)
+def speed(source, model_size=5, threads=2):
+    torch.set_num_threads(threads)
     torch.manual_seed(0)
     official_agent_mod, MODEL_SIZE = load_official(source)
     print("# loadavg at start (1/5/15 min): %.2f %.2f %.2f  (>~0.5 means another process competes for the 2 cores)" % os.getloadavg())
@@ -258,4 +259,4 @@ if __name__ == "__main__":
     if sys.argv[2:3] == ["parity"]:
         parity(*sys.argv[1:2], *sys.argv[3:5])
     else:
-        speed(sys.argv[1], int(sys.argv[2]) if len(sys.argv) > 2 else 5)
+        speed(sys.argv[1], *map(int, sys.argv[2:4]))

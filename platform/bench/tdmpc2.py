@@ -1,6 +1,6 @@
 """Speed of our TD-MPC2 against the official code, side by side in one run.
 
-    python -m platform.bench.tdmpc2 [--model-size 1 5] [--repeats 8] [--device cuda] [--compile] \
+    python -m platform.bench.tdmpc2 [--model-size 1 5] [--threads N] [--repeats 8] [--device cuda] [--compile] \
         [--official-src CHECKOUT/tdmpc2 --official-python VENV/bin/python]
 
 plan: one ``act`` on one 43-dim observation (MPPI, the paper's 512 x 6 search, horizon 3);
@@ -96,13 +96,13 @@ def measure(agent, work: dict, repeats: int, device: str, floor: dict | None, wa
     return row
 
 
-def measure_official(source: str, python: str, model_size: int) -> dict[str, float]:
+def measure_official(source: str, python: str, model_size: int, threads: int) -> dict[str, float]:
     from agents.common.allocator import MMAP_THRESHOLD, TRIM_THRESHOLD
 
     harness = os.path.join(os.path.dirname(__file__), "official_tdmpc2_harness.py")
     # the allocator settings of ours (allocator.py), through glibc's environment variables
     env = dict(os.environ, MALLOC_MMAP_THRESHOLD_=str(MMAP_THRESHOLD), MALLOC_TRIM_THRESHOLD_=str(TRIM_THRESHOLD))
-    out = subprocess.run([python, harness, source, str(model_size)], capture_output=True, text=True, check=True,
+    out = subprocess.run([python, harness, source, str(model_size), str(threads)], capture_output=True, text=True, check=True,
                          env=env).stdout
     values = {}
     for line in out.splitlines():
@@ -117,7 +117,7 @@ def table(model_size: int, args) -> None:
     floor = floors(work) if args.device == "cpu" else None
     rows = [("ours (1)", measure(agent, work, args.repeats, args.device, floor))]
     for i in range(1, args.official_rounds + 1 if args.official_src else 1):  # ours, official, ours, official, ...
-        rows.append((f"official ({i})", measure_official(args.official_src, args.official_python, model_size)))
+        rows.append((f"official ({i})", measure_official(args.official_src, args.official_python, model_size, args.threads)))
         rows.append((f"ours ({i + 1})", measure(agent, work, args.repeats, args.device, floor)))
     if args.compile:
         compiled_agent, compiled_work = _work(model_size, args.device, compile_=True)
@@ -165,6 +165,8 @@ def main() -> None:
     parser.add_argument("--model-size", type=int, nargs="+", default=[5])
     parser.add_argument("--official-src", help="the tdmpc2/ folder of the official code")
     parser.add_argument("--official-python", help="a Python with torch 2.13.0 and tensordict 0.12.4")
+    parser.add_argument("--threads", type=int, default=torch.get_num_threads(),
+                        help="torch threads for ours and the official code (default: torch's, the physical cores)")
     parser.add_argument("--repeats", type=int, default=8)
     parser.add_argument("--device", default="cpu", help="our agent's device (the official harness runs on the CPU)")
     parser.add_argument("--compile", action="store_true", help="also time the compiled path (compile=true)")
@@ -173,9 +175,11 @@ def main() -> None:
     args = parser.parse_args()
     if args.official_rounds < 1:
         parser.error(f"--official-rounds must be at least 1, got {args.official_rounds}")
+    if args.threads < 1:
+        parser.error(f"--threads must be at least 1, got {args.threads}")
     from agents.common.allocator import keep_freed_memory
 
-    torch.set_num_threads(2)
+    torch.set_num_threads(args.threads)
     keep_freed_memory()  # as a training job does (platform/run.py)
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, load {os.getloadavg()[0]:.2f}, "
           f"device {args.device}")
