@@ -102,8 +102,8 @@ def measure_official(source: str, python: str, model_size: int, threads: int) ->
     harness = os.path.join(os.path.dirname(__file__), "official_tdmpc2_harness.py")
     # the allocator settings of ours (allocator.py), through glibc's environment variables
     env = dict(os.environ, MALLOC_MMAP_THRESHOLD_=str(MMAP_THRESHOLD), MALLOC_TRIM_THRESHOLD_=str(TRIM_THRESHOLD))
-    out = subprocess.run([python, harness, source, str(model_size), str(threads)], capture_output=True, text=True, check=True,
-                         env=env).stdout
+    out = subprocess.run([python, harness, source, str(model_size), str(threads)], capture_output=True, text=True,
+                         check=True, env=env).stdout
     values = {}
     for line in out.splitlines():
         parts = line.split()
@@ -117,7 +117,8 @@ def table(model_size: int, args) -> None:
     floor = floors(work) if args.device == "cpu" else None
     rows = [("ours (1)", measure(agent, work, args.repeats, args.device, floor))]
     for i in range(1, args.official_rounds + 1 if args.official_src else 1):  # ours, official, ours, official, ...
-        rows.append((f"official ({i})", measure_official(args.official_src, args.official_python, model_size, args.threads)))
+        measured = measure_official(args.official_src, args.official_python, model_size, args.threads)
+        rows.append((f"official ({i})", measured))
         rows.append((f"ours ({i + 1})", measure(agent, work, args.repeats, args.device, floor)))
     if args.compile:
         compiled_agent, compiled_work = _work(model_size, args.device, compile_=True)
@@ -160,23 +161,27 @@ def table(model_size: int, args) -> None:
                 print(f"{name} / floor: plan {row['plan_ratio']:.2f}x, update {row['update_ratio']:.2f}x")
 
 
+def count(text: str) -> int:
+    """An argparse type: an integer of at least 1 (argparse names the flag in its one-line error)."""
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--model-size", type=int, nargs="+", default=[5])
     parser.add_argument("--official-src", help="the tdmpc2/ folder of the official code")
     parser.add_argument("--official-python", help="a Python with torch 2.13.0 and tensordict 0.12.4")
-    parser.add_argument("--threads", type=int, default=torch.get_num_threads(),
+    parser.add_argument("--threads", type=count, default=torch.get_num_threads(),
                         help="torch threads for ours and the official code (default: torch's, the physical cores)")
-    parser.add_argument("--repeats", type=int, default=8)
+    parser.add_argument("--repeats", type=count, default=8)
     parser.add_argument("--device", default="cpu", help="our agent's device (the official harness runs on the CPU)")
     parser.add_argument("--compile", action="store_true", help="also time the compiled path (compile=true)")
-    parser.add_argument("--official-rounds", type=int, default=3,
+    parser.add_argument("--official-rounds", type=count, default=3,
                         help="official runs, each between two measurements of ours (the machine drifts)")
     args = parser.parse_args()
-    if args.official_rounds < 1:
-        parser.error(f"--official-rounds must be at least 1, got {args.official_rounds}")
-    if args.threads < 1:
-        parser.error(f"--threads must be at least 1, got {args.threads}")
     from agents.common.allocator import keep_freed_memory
 
     torch.set_num_threads(args.threads)
