@@ -1,7 +1,7 @@
 /* CPU kernels built and loaded by fused.py.
  *
  * forward and backward: a linear layer's bias, the dropout mask, LayerNorm, its affine map and Mish
- * in one pass over each row, what every hidden layer of TD-MPC2 does after its matrix product. In
+ * in a few passes over each row, what every hidden layer of TD-MPC2 does after its matrix product. In
  * torch these are ~9 elementwise passes and as many allocations; here a row stays in L1 throughout,
  * and the matrix product is a plain one (no pass to copy its bias into its output).
  * x: (rows, dim), row-major, the product without its bias; lbias (the linear layer's bias), gain and
@@ -39,10 +39,9 @@ static inline float exp_capped(float x) {
     return p * scale;
 }
 
-/* tanh(softplus(h)) = n / (n + 2), n = e (e + 2), e = exp(min(h, 20)); e is returned too. */
-static inline float tanh_softplus(float h, float *e) {
-    *e = exp_capped(h < 20.0f ? h : 20.0f);
-    float n = *e * (*e + 2.0f);
+/* tanh(softplus(h)) = n / (n + 2), n = e (e + 2), from e = exp(min(h, 20)). */
+static inline float tanh_softplus(float e) {
+    float n = e * (e + 2.0f);
     return n / (n + 2.0f);
 }
 
@@ -91,18 +90,25 @@ void forward(const float *x, const float *lbias, const float *keep, const float 
         load_row(x + i * dim, lbias + k, keep ? keep + i * dim : NULL, v, dim);
         row_moments(v, dim, &m, &s);
         if (mean) mean[i] = m, rstd[i] = s;
+        /* Three passes over the row in L1, not one: one loop from v to Mish is a ~70-cycle chain of
+         * dependent operations per vector, longer than the core overlaps (1.2-1.6x slower, same values) */
+#pragma omp simd
+        for (int j = 0; j < dim; j++) {
+            float h = fmaf((v[j] - m) * s, g[j], b[j]);
+            yi[j] = h;
+            v[j] = h < 20.0f ? h : 20.0f;
+        }
+#pragma omp simd
+        for (int j = 0; j < dim; j++) v[j] = exp_capped(v[j]);  /* v: e from here */
         if (slope == NULL) {
 #pragma omp simd
-            for (int j = 0; j < dim; j++) {
-                float h = fmaf((v[j] - m) * s, g[j], b[j]), e;
-                yi[j] = h * tanh_softplus(h, &e);
-            }
+            for (int j = 0; j < dim; j++) yi[j] *= tanh_softplus(v[j]);
         } else {
             float *si = slope + i * dim;
 #pragma omp simd
             for (int j = 0; j < dim; j++) {
                 /* dMish/dh = t + h (1 - t^2) sigmoid(h), sigmoid(h) = e / (e + 1) */
-                float h = fmaf((v[j] - m) * s, g[j], b[j]), e, t = tanh_softplus(h, &e);
+                float h = yi[j], e = v[j], t = tanh_softplus(e);
                 yi[j] = h * t;
                 si[j] = fmaf(h * (1.0f - t * t), e / (e + 1.0f), t);
             }
