@@ -142,12 +142,14 @@ def test_fused_layer_norm_mish_matches_the_torch_ops_in_value_and_gradient(monke
                 assert not torch.allclose(net(x), ours[0]), "dropout was active in training"
 
 
-def test_fused_layer_norm_simnorm_matches_the_torch_ops_in_value_and_gradient(monkeypatch):
+@pytest.mark.parametrize("group", [8, 5])  # TD-MPC2's (the kernel's loops specialised for it), and any other
+def test_fused_layer_norm_simnorm_matches_the_torch_ops_in_value_and_gradient(monkeypatch, group):
     """A latent's output layer (the linear bias, LayerNorm, SimNorm) as one kernel: in planning, on
     per-row inputs and on a shared latent with per-row actions (``concat``'s pair); in training, its
     gradient to the input and to every parameter (the linear bias, LayerNorm's gain and bias)."""
     torch.manual_seed(0)
-    net = mlp(43 + 7, [64], 8 * 17, out_act=SimNorm(8))  # 17 groups: an odd count, past a vector's width
+    dim = group * 17  # 17 groups: an odd count, past a vector's width
+    net = mlp(43 + 7, [64], dim, out_act=SimNorm(group))
     with torch.no_grad():
         out = net.layers[-1]
         out.linear.bias.normal_(0, 1)
@@ -162,8 +164,8 @@ def test_fused_layer_norm_simnorm_matches_the_torch_ops_in_value_and_gradient(mo
                 reference = net(x if isinstance(x, torch.Tensor) else torch.cat([z.expand(300, -1), a], -1))
         assert ours.shape == reference.shape
         torch.testing.assert_close(ours, reference, rtol=1e-5, atol=1e-6)
-        torch.testing.assert_close(ours.reshape(-1, 17, 8).sum(-1), torch.ones(ours.numel() // 136, 17))
-    x, weight = torch.randn(2, 40, 50), torch.randn(2, 40, 136)  # a weighted sum: softmax rows sum to 1
+        torch.testing.assert_close(ours.reshape(-1, 17, group).sum(-1), torch.ones(ours.numel() // dim, 17))
+    x, weight = torch.randn(2, 40, 50), torch.randn(2, 40, dim)  # a weighted sum: softmax rows sum to 1
     gradients = []
     for use_kernel in (True, False):
         with monkeypatch.context() as patch:

@@ -201,21 +201,27 @@ void backward(const float *x, const float *lbias, const float *keep, const float
     }
 }
 
-/* A softmax over each run of `group` values of v (dim of them, overwritten) into y. Each group is
- * shifted by its max; one vector loop of exp over the row does the costly part. */
+/* A softmax over each run of `group` values of v (dim of them, a multiple of group; overwritten) into
+ * y. Each group is shifted by its max; one vector loop of exp over the row does the costly part. The
+ * loops over groups are vectorised across groups, each group's max and sum in its scalar order (the
+ * same values): one group at a time, a chain of dependent operations, made the kernel 1.2-1.5x slower. */
 static inline void softmax_groups(float *v, float *y, int dim, int group) {
-    for (int start = 0; start < dim; start += group) {
-        float top = v[start];
-        for (int j = start + 1; j < start + group; j++) top = v[j] > top ? v[j] : top;
-        for (int j = start; j < start + group; j++) v[j] -= top;
+    int groups = dim / group;
+#pragma omp simd
+    for (int q = 0; q < groups; q++) {
+        float *u = v + q * group, top = u[0];
+        for (int p = 1; p < group; p++) top = u[p] > top ? u[p] : top;
+        for (int p = 0; p < group; p++) u[p] -= top;
     }
 #pragma omp simd
     for (int j = 0; j < dim; j++) v[j] = exp_capped(v[j]);
-    for (int start = 0; start < dim; start += group) {
-        float total = 0.0f;
-        for (int j = start; j < start + group; j++) total += v[j];
+#pragma omp simd
+    for (int q = 0; q < groups; q++) {
+        const float *u = v + q * group;
+        float *w = y + q * group, total = 0.0f;
+        for (int p = 0; p < group; p++) total += u[p];
         float scale = 1.0f / total;
-        for (int j = start; j < start + group; j++) y[j] = v[j] * scale;
+        for (int p = 0; p < group; p++) w[p] = u[p] * scale;
     }
 }
 
