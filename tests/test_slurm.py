@@ -7,6 +7,7 @@ import time
 import pytest
 
 from platform import tracking
+from platform.status import render, sweep_cells
 from platform.tracking import JOB_RUNS  # the jobs' runs, not a multirun's parent
 from tests.helpers import ROOT, sqlite_uri, start_platform
 
@@ -61,7 +62,9 @@ def test_a_preempted_job_requeues_resumes_and_finishes_as_one_run(slurm, tmp_pat
     while client.get_run(target[0].info.run_id).info.status != "KILLED":  # checkpointed, about to requeue
         assert sweep_job.poll() is None and time.monotonic() < deadline, (tmp_path / "sweep.log").read_text()[-3000:]
         time.sleep(0.2)
-    before = _status(sweep, uri)
+    # Read here, not by a status process: the requeued job is back RUNNING within seconds, and a new
+    # process's start-up lost that race in a slow hour. `after` goes through the command.
+    before = render(sweep_cells(sweep, uri))
 
     assert sweep_job.wait(timeout=900) == 0, (tmp_path / "sweep.log").read_text()[-3000:]
     after = _status(sweep, uri)
