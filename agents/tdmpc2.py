@@ -17,7 +17,8 @@ import torch.nn.functional as F
 from agents.common.agent import WorldModelAgent, stream
 from agents.common.buffer import ReplayBuffer
 from agents.common.math import TwoHot
-from agents.common.nets import Pair, SimNorm, concat, maybe_compile, mlp, soft_update, squashed_gaussian
+from agents.common.nets import (Pair, SimNorm, concat, maybe_compile, mlp, soft_update, squashed_gaussian,
+                                two_members)
 from agents.common.obs import flatten_batch, obs_shapes
 from agents.common.planner import MPPI, MPPIConfig
 
@@ -110,7 +111,7 @@ class WorldModel(nn.Module):
         if reduce == "all":
             return net(x)
         # two random members; of two there is nothing to choose (and torch.compile fails on randperm(2))
-        members = torch.randperm(self.num_q, device=z.device)[:2] if self.num_q > 2 else None
+        members = two_members(torch.randperm(self.num_q, device=z.device)[:2]) if self.num_q > 2 else None
         q = self.two_hot.decode(net(x, members, detach=detach))
         return q.mean(0) if reduce == "avg" else q.min(0).values
 

@@ -222,6 +222,18 @@ def test_concat_keeps_a_shared_latent_apart_and_refuses_shapes_that_do_not_match
         mlp(6, [8], 1, members=2)(concat(z, a))
 
 
+def test_two_members_view_the_same_weights_that_their_indices_select():
+    """A Q of two members by two_members' slice (ascending, a view) gives the members' outputs that
+    index_select's copies give, in ascending order; both orders of the indices give the same slice."""
+    from agents.common.nets import two_members
+    net = mlp(20 + 7, [64, 64], 11, members=5)
+    x = torch.randn(40, 27)
+    assert two_members(torch.tensor([3, 1])) == two_members(torch.tensor([1, 3])) == slice(1, 4, 2)
+    with torch.no_grad():
+        torch.testing.assert_close(net(x, two_members(torch.tensor([4, 0]))), net(x, torch.tensor([0, 4])),
+                                   rtol=0, atol=0)
+
+
 def test_fused_layer_norm_mish_keeps_a_nan_row_to_itself():
     """A NaN (a diverged model) stays NaN in its own row, as in torch, so the planner's nan_to_num
     still sees it; the other rows are untouched by it."""

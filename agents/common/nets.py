@@ -88,11 +88,25 @@ class Dropout(nn.Module):
         return keep[:n].view_as(x)
 
 
-def _params(layer: nn.Module, members: torch.Tensor | None, detach: bool):
+def two_members(indices: torch.Tensor) -> torch.Tensor | slice:
+    """Two ensemble members' indices as the strided slice of them in ascending order, which the layers
+    take as a view of those members' weights (index_select copied ~4 MB per Q call at model size 5).
+    The order is lost, which a mean or a minimum of the two does not see (nor, in distribution, the
+    i.i.d. dropout masks of the policy objective's Q). The indices stay as they are under
+    torch.compile (no slicing by a tensor's values) and on a GPU (reading them waits for it)."""
+    if torch.compiler.is_compiling() or not indices.is_cpu:
+        return indices
+    low, high = sorted(indices.tolist())
+    return slice(low, high + 1, high - low)
+
+
+def _params(layer: nn.Module, members: torch.Tensor | slice | None, detach: bool):
     # From the dict itself: nn.Module.__getattr__ costs ~2 us a read on the 2-core CPUs (a failed lookup
     # first), a tenth of a small layer's call, and a plan makes ~100 layer calls.
     weight, bias = layer._parameters["weight"], layer._parameters["bias"]
-    if members is not None:  # index_select copies whole members; weight[members] gathers elementwise, 7x slower
+    if isinstance(members, slice):  # two_members: a view
+        weight, bias = weight[members], bias[members]
+    elif members is not None:  # index_select copies whole members; weight[members] gathers elementwise, 7x slower
         weight, bias = weight.index_select(0, members), bias.index_select(0, members)
     return (weight.detach(), bias.detach()) if detach else (weight, bias)
 
@@ -133,9 +147,9 @@ def _per_member(x: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
 
 class Linear(nn.Module):
     """y = x W^T + b for one network, or for `members` networks at once. An ensemble layer takes a
-    shared (N, in) input or a per-member (K, N, in) one and returns (K, N, out); ``members`` (indices)
-    picks a subset. The input may be a Pair (``fold``, ``product``). Weights: truncated normal (std
-    0.02), biases zero."""
+    shared (N, in) input or a per-member (K, N, in) one and returns (K, N, out); ``members`` (indices,
+    or ``two_members``' slice) picks a subset. The input may be a Pair (``fold``, ``product``).
+    Weights: truncated normal (std 0.02), biases zero."""
 
     def __init__(self, in_dim: int, out_dim: int, members: int | None = None, init: str = "trunc_normal"):
         super().__init__()
