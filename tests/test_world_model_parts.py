@@ -11,7 +11,7 @@ from omegaconf import OmegaConf
 from agents.common.buffer import ReplayBuffer
 from agents.common.math import TwoHot, symexp, symlog
 from agents.common import fused
-from agents.common.nets import Dropout, Mish, Pair, SimNorm, concat, mlp, param_count, soft_update
+from agents.common.nets import Dropout, Mish, Pair, SimNorm, concat, mlp, param_count, soft_update, two_members
 from agents.common.planner import MPPI, MPPIConfig
 
 OBS = gym.spaces.Dict({"state": gym.spaces.Box(-np.inf, np.inf, (43,), np.float32)})
@@ -225,7 +225,6 @@ def test_concat_keeps_a_shared_latent_apart_and_refuses_shapes_that_do_not_match
 def test_two_members_view_the_same_weights_that_their_indices_select():
     """A Q of two members by two_members' slice (ascending, a view) gives the members' outputs that
     index_select's copies give, in ascending order; both orders of the indices give the same slice."""
-    from agents.common.nets import two_members
     net = mlp(20 + 7, [64, 64], 11, members=5)
     x = torch.randn(40, 27)
     assert two_members(torch.tensor([3, 1])) == two_members(torch.tensor([1, 3])) == slice(1, 4, 2)
