@@ -447,7 +447,8 @@ def test_a_corrupt_checkpoint_is_refused_with_a_one_line_error(tmp_path):
 def test_the_compiled_path_plans_and_updates_like_the_eager_one():
     """compile=true (the GPU path, here on the CPU backend) changes speed, not results: with inductor
     drawing random numbers as eager torch does, the same seed gives the same plans and updates. The
-    compiled update's graph calls the fused CPU kernel as an operator, forward and backward."""
+    compiled graphs call the fused CPU kernels as operators: the plan's all three, the update's
+    LayerNorm+Mish forward and backward."""
     from agents import make_agent
     from torch._inductor import config as inductor
 
@@ -460,11 +461,14 @@ def test_the_compiled_path_plans_and_updates_like_the_eager_one():
             agent = make_agent("tdmpc2", OBS, ACTIONS, method_params("tdmpc2", compile=compile_, **tiny), seed=0)
             _fill(agent, 60, episode=30)
             torch.manual_seed(1)  # plans first: MPPI's elite choice would amplify float-level drift of updates
-            actions = [agent.act(obs, explore=explore) for explore in (False, True, True)]
+            with torch.profiler.profile() as plan_profile:
+                actions = [agent.act(obs, explore=explore) for explore in (False, True, True)]
             with torch.profiler.profile() as profile:
                 updates = [agent.update() for _ in range(2)]
             results.append((updates, actions))
     assert {"cgthwm::layer_norm_mish", "cgthwm::layer_norm_mish_backward"} <= {e.name for e in profile.events()}
+    assert {"cgthwm::layer_norm_mish_inference", "cgthwm::layer_norm_simnorm_inference",
+            "cgthwm::two_hot_decode_inference"} <= {e.name for e in plan_profile.events()}
     (eager_updates, eager_actions), (compiled_updates, compiled_actions) = results
     for eager, compiled in zip(eager_updates, compiled_updates):
         assert eager.keys() == compiled.keys()

@@ -9,7 +9,8 @@ logits: softmax, weights, sum and symexp, 8 more passes. The C file is built onc
 CPU with the system C compiler (``$CC``, else ``cc``; well under a second) into
 ``$XDG_CACHE_HOME/cgthwm/kernels`` and loaded with ctypes. Its OpenMP runtime is the one torch
 already loaded, so it runs on torch's threads. Where it cannot run (no compiler, a GPU tensor,
-float64) the torch ops run instead; under torch.compile see ``usable``.
+float64) the torch ops run instead. Compiled graphs call them as operators (``_INFERENCE``, and the
+custom operator with a backward for the update's losses).
 """
 from __future__ import annotations
 
@@ -76,12 +77,8 @@ def before_compile() -> None:
 
 
 def usable(x: torch.Tensor) -> bool:
-    """A CPU float32 tensor and a built library; under torch.compile only where gradients are taken:
-    inductor's own fusion of these ops into their neighbours makes a faster plan (1.24x the matrix
-    products' floor at size 1, against 1.31x calling the kernel), its backward a slower update
-    (1.53x against 1.42x)."""
-    return (x.is_cpu and x.dtype == torch.float32 and _built()
-            and (torch.is_grad_enabled() or not torch.compiler.is_compiling()))
+    """A CPU float32 tensor and a built library (in compiled graphs too: see ``_INFERENCE``)."""
+    return x.is_cpu and x.dtype == torch.float32 and _built()
 
 
 def _layout(x: torch.Tensor, gain: torch.Tensor) -> tuple[int, int, int, int]:
@@ -139,7 +136,10 @@ class _LayerNormMish(torch.autograd.Function):
 
 # The same kernels as torch operators, for torch.compile's graphs: they call them as opaque kernels,
 # in place of inductor's own code for these ops.
-@torch.library.custom_op("cgthwm::layer_norm_mish", mutates_args=())
+_DENSE = [torch.Tag.needs_contiguous_strides]  # the kernels read rows by pointer
+
+
+@torch.library.custom_op("cgthwm::layer_norm_mish", mutates_args=(), tags=_DENSE)
 def _layer_norm_mish_op(x: torch.Tensor, lbias: torch.Tensor, gain: torch.Tensor, bias: torch.Tensor,
                         keep: torch.Tensor | None, grad: bool) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor,
                                                                         torch.Tensor]:
@@ -154,7 +154,7 @@ def _(x, lbias, gain, bias, keep, grad):
     return torch.empty_like(x), x.new_empty(rows), x.new_empty(rows), torch.empty_like(x) if grad else x.new_empty(0)
 
 
-@torch.library.custom_op("cgthwm::layer_norm_mish_backward", mutates_args=())
+@torch.library.custom_op("cgthwm::layer_norm_mish_backward", mutates_args=(), tags=_DENSE)
 def _layer_norm_mish_backward_op(x: torch.Tensor, lbias: torch.Tensor, keep: torch.Tensor | None,
                                  gain: torch.Tensor, mean: torch.Tensor, rstd: torch.Tensor, slope: torch.Tensor,
                                  dy: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -192,7 +192,9 @@ def linear_bias_layer_norm_mish(x: torch.Tensor, lbias: torch.Tensor, gain: torc
     keep = None if keep is None else keep.contiguous()
     grad = torch.is_grad_enabled() and any(t.requires_grad for t in (x, lbias, gain, bias))
     if torch.compiler.is_compiling():
-        return _layer_norm_mish_op(x, lbias, gain, bias, keep, grad)[0]
+        if grad:
+            return _layer_norm_mish_op(x, lbias, gain, bias, keep, grad)[0]
+        return torch.ops.cgthwm.layer_norm_mish_inference(x, lbias, gain, bias, keep)
     if grad:
         return _LayerNormMish.apply(x, lbias, gain, bias, keep)
     return _forward(x, lbias, keep, gain, bias, None, x if in_place else None, stats=False)[0]
@@ -225,18 +227,48 @@ def linear_bias_layer_norm_simnorm(x: torch.Tensor, lbias: torch.Tensor, gain: t
                                    group: int) -> torch.Tensor:
     """SimNorm(LayerNorm(x + lbias) gain + bias) over the last dim, a softmax over each ``group``
     units, ``x`` a matrix product without its bias (the caller's own temporary, written over where
-    no gradient is taken: planning, TD targets). One network; needs ``usable(x)`` and, as it has no
-    torch operator, runs outside compiled graphs only."""
+    no gradient is taken: planning, TD targets). One network; needs ``usable(x)``, and in a compiled
+    graph no gradient (it has no operator with a backward)."""
     x, lbias, gain, bias = x.contiguous(), lbias.contiguous(), gain.contiguous(), bias.contiguous()
     if torch.is_grad_enabled() and any(t.requires_grad for t in (x, lbias, gain, bias)):
         return _LayerNormSimNorm.apply(x, lbias, gain, bias, group)
+    if torch.compiler.is_compiling():
+        return torch.ops.cgthwm.layer_norm_simnorm_inference(x, lbias, gain, bias, group)
     return _simnorm_forward(x, lbias, gain, bias, group, x)
+
+
+def _decode(logits, vmin, step):
+    out = logits.new_empty(*logits.shape[:-1], 1)
+    library().two_hot_decode(logits.data_ptr(), out.data_ptr(), out.numel(), logits.shape[-1], vmin, step)
+    return out
 
 
 def two_hot_decode(logits: torch.Tensor, vmin: float, step: float) -> torch.Tensor:
     """(..., bins) logits -> (..., 1): symexp of the softmax-weighted bin, bin_j = vmin + j step.
-    No gradient (planning, TD targets); needs ``usable(logits)``, so never inside a compiled graph."""
+    No gradient (planning, TD targets); needs ``usable(logits)``."""
     logits = logits.contiguous()
-    out = logits.new_empty(*logits.shape[:-1], 1)
-    library().two_hot_decode(logits.data_ptr(), out.data_ptr(), out.numel(), logits.shape[-1], vmin, step)
-    return out
+    if torch.compiler.is_compiling():
+        return torch.ops.cgthwm.two_hot_decode_inference(logits, vmin, step)
+    return _decode(logits, vmin, step)
+
+
+# Where no gradient is taken (planning, TD targets), compiled graphs call the kernels through plain
+# operators: a custom_op's Python layers cost ~36 us a call, these ~6, and a plan makes ~100 calls.
+# With them a compiled plan takes what an eager one does; with inductor's own code for these ops it
+# took 1.07x (model size 5, on the 2-core AVX-512 Xeon), and compiling took 3-6x longer.
+_INFERENCE = torch.library.Library("cgthwm", "FRAGMENT")
+_INFERENCE.define("layer_norm_mish_inference(Tensor x, Tensor lbias, Tensor gain, Tensor bias, Tensor? keep) -> Tensor",
+                  tags=_DENSE)
+_INFERENCE.define("layer_norm_simnorm_inference(Tensor x, Tensor lbias, Tensor gain, Tensor bias, int group) -> Tensor",
+                  tags=_DENSE)
+_INFERENCE.define("two_hot_decode_inference(Tensor logits, float vmin, float step) -> Tensor", tags=_DENSE)
+_INFERENCE.impl("layer_norm_mish_inference",
+                lambda x, lbias, gain, bias, keep: _forward(x, lbias, keep, gain, bias, None, stats=False)[0], "CPU")
+_INFERENCE.impl("layer_norm_simnorm_inference",
+                lambda x, lbias, gain, bias, group: _simnorm_forward(x, lbias, gain, bias, group, torch.empty_like(x)),
+                "CPU")
+_INFERENCE.impl("two_hot_decode_inference", _decode, "CPU")
+for _name in ("layer_norm_mish_inference", "layer_norm_simnorm_inference"):
+    torch.library.register_fake(f"cgthwm::{_name}", lambda x, *_: torch.empty_like(x))
+torch.library.register_fake("cgthwm::two_hot_decode_inference",
+                            lambda logits, vmin, step: logits.new_empty(*logits.shape[:-1], 1))

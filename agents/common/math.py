@@ -43,7 +43,7 @@ class TwoHot:
         """(..., num_bins) logits -> (..., 1) scalars: symexp of the expected bin (one fused pass on
         the CPU where no gradient is taken)."""
         no_gradient = not (torch.is_grad_enabled() and logits.requires_grad)
-        if no_gradient and not torch.compiler.is_compiling() and fused.usable(logits):
+        if no_gradient and fused.usable(logits):
             return fused.two_hot_decode(logits, self.vmin, self.bin_size)
         expected = (F.softmax(logits, dim=-1) * self.bins(logits.device)).sum(-1, keepdim=True)
         return symexp(expected)
