@@ -448,7 +448,7 @@ def test_the_compiled_path_plans_and_updates_like_the_eager_one():
     """compile=true (the GPU path, here on the CPU backend) changes speed, not results: with inductor
     drawing random numbers as eager torch does, the same seed gives the same plans and updates. The
     compiled graphs call the fused CPU kernels as operators: the plan's all three, the update's
-    LayerNorm+Mish forward and backward."""
+    losses the LayerNorm+Mish and LayerNorm+SimNorm layers, forward and backward."""
     from agents import make_agent
     from torch._inductor import config as inductor
 
@@ -466,7 +466,8 @@ def test_the_compiled_path_plans_and_updates_like_the_eager_one():
             with torch.profiler.profile() as profile:
                 updates = [agent.update() for _ in range(2)]
             results.append((updates, actions))
-    assert {"cgthwm::layer_norm_mish", "cgthwm::layer_norm_mish_backward"} <= {e.name for e in profile.events()}
+    assert {"cgthwm::layer_norm_mish", "cgthwm::layer_norm_simnorm", "cgthwm::layer_norm_backward"} \
+        <= {e.name for e in profile.events()}
     assert {"cgthwm::layer_norm_mish_inference", "cgthwm::layer_norm_simnorm_inference",
             "cgthwm::two_hot_decode_inference"} <= {e.name for e in plan_profile.events()}
     (eager_updates, eager_actions), (compiled_updates, compiled_actions) = results
@@ -661,3 +662,21 @@ def test_the_search_plans_as_textbook_mppi_does_though_it_rolls_the_prior_out_on
             (ours_mean, ours_action), (textbook_mean, textbook_action) = results
             torch.testing.assert_close(ours_mean, textbook_mean, rtol=1e-5, atol=1e-5)
             torch.testing.assert_close(ours_action, textbook_action, rtol=1e-5, atol=1e-5)
+
+
+def test_the_kernels_operators_pass_torch_librarys_checks():
+    """The operators compiled graphs call (fused.py): their schemas, fake (shape-only) versions and
+    autograd registrations agree with what the kernels do, as torch.library.opcheck tests them."""
+    torch.manual_seed(0)
+    x, lbias, gain, bias = torch.randn(6, 16), torch.randn(16), torch.rand(16) + 0.5, torch.randn(16)
+    grad = [t.clone().requires_grad_() for t in (x, lbias, gain, bias)]
+    _, mean, rstd, slope = torch.ops.cgthwm.layer_norm_mish(x, lbias, gain, bias, None, True)
+    cases = [(torch.ops.cgthwm.layer_norm_mish.default, (*grad, None, True)),
+             (torch.ops.cgthwm.layer_norm_simnorm.default, (*grad, 8)),
+             (torch.ops.cgthwm.layer_norm_backward.default,
+              (x, lbias, None, gain, mean, rstd, slope, torch.randn(6, 16), 0)),
+             (torch.ops.cgthwm.layer_norm_mish_inference.default, (x, lbias, gain, bias, None)),
+             (torch.ops.cgthwm.layer_norm_simnorm_inference.default, (x, lbias, gain, bias, 8)),
+             (torch.ops.cgthwm.two_hot_decode_inference.default, (torch.randn(6, 101), -10.0, 0.2))]
+    for op, args in cases:
+        torch.library.opcheck(op, args)

@@ -10,7 +10,7 @@ CPU with the system C compiler (``$CC``, else ``cc``; well under a second) into
 ``$XDG_CACHE_HOME/cgthwm/kernels`` and loaded with ctypes. Its OpenMP runtime is the one torch
 already loaded, so it runs on torch's threads. Where it cannot run (no compiler, a GPU tensor,
 float64) the torch ops run instead. Compiled graphs call them as operators (``_INFERENCE``, and the
-custom operator with a backward for the update's losses).
+custom operators with a backward for the update's losses).
 """
 from __future__ import annotations
 
@@ -154,15 +154,16 @@ def _(x, lbias, gain, bias, keep, grad):
     return torch.empty_like(x), x.new_empty(rows), x.new_empty(rows), torch.empty_like(x) if grad else x.new_empty(0)
 
 
-@torch.library.custom_op("cgthwm::layer_norm_mish_backward", mutates_args=(), tags=_DENSE)
-def _layer_norm_mish_backward_op(x: torch.Tensor, lbias: torch.Tensor, keep: torch.Tensor | None,
-                                 gain: torch.Tensor, mean: torch.Tensor, rstd: torch.Tensor, slope: torch.Tensor,
-                                 dy: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-    return _backward(x, lbias, keep, gain, mean, rstd, slope, dy)
+@torch.library.custom_op("cgthwm::layer_norm_backward", mutates_args=(), tags=_DENSE)
+def _layer_norm_backward_op(x: torch.Tensor, lbias: torch.Tensor, keep: torch.Tensor | None, gain: torch.Tensor,
+                            mean: torch.Tensor, rstd: torch.Tensor, slope: torch.Tensor, dy: torch.Tensor,
+                            group: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Both layers' backward: through Mish (``group`` 0) or through SimNorm (see ``_backward``)."""
+    return _backward(x, lbias, keep, gain, mean, rstd, slope, dy, group)
 
 
-@_layer_norm_mish_backward_op.register_fake
-def _(x, lbias, keep, gain, mean, rstd, slope, dy):
+@_layer_norm_backward_op.register_fake
+def _(x, lbias, keep, gain, mean, rstd, slope, dy, group):
     return torch.empty_like(x), torch.empty_like(gain), torch.empty_like(gain), torch.empty_like(gain)
 
 
@@ -174,10 +175,39 @@ def _save_for_op_backward(ctx, inputs, output):
 
 def _op_backward(ctx, dy, *_):
     x, lbias, gain, mean, rstd, slope, keep = ctx.saved_tensors
-    return *_layer_norm_mish_backward_op(x, lbias, keep, gain, mean, rstd, slope, dy), None, None
+    return *_layer_norm_backward_op(x, lbias, keep, gain, mean, rstd, slope, dy, 0), None, None
 
 
 _layer_norm_mish_op.register_autograd(_op_backward, setup_context=_save_for_op_backward)
+
+
+@torch.library.custom_op("cgthwm::layer_norm_simnorm", mutates_args=(), tags=_DENSE)
+def _layer_norm_simnorm_op(x: torch.Tensor, lbias: torch.Tensor, gain: torch.Tensor, bias: torch.Tensor,
+                           group: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """y, the row means and 1 / std."""
+    rows = x.numel() // x.shape[-1]
+    y, mean, rstd = torch.empty_like(x), x.new_empty(rows), x.new_empty(rows)
+    return _simnorm_forward(x, lbias, gain, bias, group, y, mean, rstd), mean, rstd
+
+
+@_layer_norm_simnorm_op.register_fake
+def _(x, lbias, gain, bias, group):
+    rows = x.numel() // x.shape[-1]
+    return torch.empty_like(x), x.new_empty(rows), x.new_empty(rows)
+
+
+def _save_for_simnorm_backward(ctx, inputs, output):
+    x, lbias, gain, _, ctx.group = inputs
+    y, mean, rstd = output
+    ctx.save_for_backward(x, lbias, gain, mean, rstd, y)
+
+
+def _simnorm_op_backward(ctx, dy, *_):
+    x, lbias, gain, mean, rstd, y = ctx.saved_tensors
+    return *_layer_norm_backward_op(x, lbias, None, gain, mean, rstd, y, dy, ctx.group), None
+
+
+_layer_norm_simnorm_op.register_autograd(_simnorm_op_backward, setup_context=_save_for_simnorm_backward)
 
 
 def linear_bias_layer_norm_mish(x: torch.Tensor, lbias: torch.Tensor, gain: torch.Tensor, bias: torch.Tensor,
@@ -227,13 +257,15 @@ def linear_bias_layer_norm_simnorm(x: torch.Tensor, lbias: torch.Tensor, gain: t
                                    group: int) -> torch.Tensor:
     """SimNorm(LayerNorm(x + lbias) gain + bias) over the last dim, a softmax over each ``group``
     units, ``x`` a matrix product without its bias (the caller's own temporary, written over where
-    no gradient is taken: planning, TD targets). One network; needs ``usable(x)``, and in a compiled
-    graph no gradient (it has no operator with a backward)."""
+    no gradient is taken: planning, TD targets). One network; needs ``usable(x)``."""
     x, lbias, gain, bias = x.contiguous(), lbias.contiguous(), gain.contiguous(), bias.contiguous()
-    if torch.is_grad_enabled() and any(t.requires_grad for t in (x, lbias, gain, bias)):
-        return _LayerNormSimNorm.apply(x, lbias, gain, bias, group)
+    grad = torch.is_grad_enabled() and any(t.requires_grad for t in (x, lbias, gain, bias))
     if torch.compiler.is_compiling():
+        if grad:
+            return _layer_norm_simnorm_op(x, lbias, gain, bias, group)[0]
         return torch.ops.cgthwm.layer_norm_simnorm_inference(x, lbias, gain, bias, group)
+    if grad:
+        return _LayerNormSimNorm.apply(x, lbias, gain, bias, group)
     return _simnorm_forward(x, lbias, gain, bias, group, x)
 
 

@@ -214,7 +214,7 @@ class Block(nn.Module):
     """Linear -> [Dropout] -> LayerNorm -> activation: every hidden layer of TD-MPC2. On the CPU the
     linear layer's bias, the dropout mask, LayerNorm and Mish run as one fused pass after a
     bias-free matrix product (fused.py), and so do the bias, LayerNorm and SimNorm of a latent's
-    output layer (in a compiled graph only where no gradient is taken)."""
+    output layer."""
 
     def __init__(self, in_dim: int, out_dim: int, act: nn.Module, dropout: float = 0.0, members: int | None = None,
                  norm: bool = True, init: str = "trunc_normal"):
@@ -235,8 +235,7 @@ class Block(nn.Module):
             keep = dropout.mask(x) if dropout is not None and dropout.training else None
             return fused.linear_bias_layer_norm_mish(x, lbias, *_params(norm, members, detach), keep,
                                                      in_place=True)  # x: this block's own temporary
-        if (self.norm_simnorm and not isinstance(x, Pair) and fused.usable(x)
-                and not (torch.compiler.is_compiling() and torch.is_grad_enabled())):  # no compiled backward
+        if self.norm_simnorm and not isinstance(x, Pair) and fused.usable(x):
             return fused.linear_bias_layer_norm_simnorm(linear.product(x, weight), lbias, *_params(norm, None, False),
                                                         act.group)
         x = linear.product(x, weight, lbias)
