@@ -185,9 +185,7 @@ _layer_norm_mish_op.register_autograd(_op_backward, setup_context=_save_for_op_b
 def _layer_norm_simnorm_op(x: torch.Tensor, lbias: torch.Tensor, gain: torch.Tensor, bias: torch.Tensor,
                            group: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """y, the row means and 1 / std."""
-    rows = x.numel() // x.shape[-1]
-    y, mean, rstd = torch.empty_like(x), x.new_empty(rows), x.new_empty(rows)
-    return _simnorm_forward(x, lbias, gain, bias, group, y, mean, rstd), mean, rstd
+    return _simnorm_with_stats(x, lbias, gain, bias, group)
 
 
 @_layer_norm_simnorm_op.register_fake
@@ -233,9 +231,7 @@ def linear_bias_layer_norm_mish(x: torch.Tensor, lbias: torch.Tensor, gain: torc
 class _LayerNormSimNorm(torch.autograd.Function):
     @staticmethod
     def forward(ctx, x, lbias, gain, bias, group):
-        rows = x.numel() // x.shape[-1]
-        y, mean, rstd = torch.empty_like(x), x.new_empty(rows), x.new_empty(rows)  # x stays: backward reads it
-        _simnorm_forward(x, lbias, gain, bias, group, y, mean, rstd)
+        y, mean, rstd = _simnorm_with_stats(x, lbias, gain, bias, group)
         ctx.group = group
         ctx.save_for_backward(x, lbias, gain, mean, rstd, y)
         return y
@@ -245,6 +241,13 @@ class _LayerNormSimNorm(torch.autograd.Function):
         x, lbias, gain, mean, rstd, y = ctx.saved_tensors
         params = any(ctx.needs_input_grad[1:4])
         return *_backward(x, lbias, None, gain, mean, rstd, y, dy, ctx.group, params), None
+
+
+def _simnorm_with_stats(x, lbias, gain, bias, group):
+    """y into a fresh buffer (x stays: the backward reads it), the row means and 1 / std."""
+    rows = x.numel() // x.shape[-1]
+    y, mean, rstd = torch.empty_like(x), x.new_empty(rows), x.new_empty(rows)
+    return _simnorm_forward(x, lbias, gain, bias, group, y, mean, rstd), mean, rstd
 
 
 def _simnorm_forward(x, lbias, gain, bias, group, y, mean=None, rstd=None):
