@@ -670,11 +670,11 @@ def test_the_kernels_operators_pass_torch_librarys_checks():
     torch.manual_seed(0)
     x, lbias, gain, bias = torch.randn(6, 16), torch.randn(16), torch.rand(16) + 0.5, torch.randn(16)
     grad = [t.clone().requires_grad_() for t in (x, lbias, gain, bias)]
-    _, mean, rstd, slope = torch.ops.cgthwm.layer_norm_mish(x, lbias, gain, bias, None, True)
-    cases = [(torch.ops.cgthwm.layer_norm_mish.default, (*grad, None, True)),
+    _, mean, rstd = torch.ops.cgthwm.layer_norm_mish(x, lbias, gain, bias, None)
+    cases = [(torch.ops.cgthwm.layer_norm_mish.default, (*grad, None)),
              (torch.ops.cgthwm.layer_norm_simnorm.default, (*grad, 8)),
              (torch.ops.cgthwm.layer_norm_backward.default,
-              (x, lbias, None, gain, mean, rstd, slope, torch.randn(6, 16), 0)),
+              (x, lbias, None, gain, bias, mean, rstd, None, torch.randn(6, 16), 0)),
              (torch.ops.cgthwm.layer_norm_mish_inference.default, (x, lbias, gain, bias, None)),
              (torch.ops.cgthwm.layer_norm_simnorm_inference.default, (x, lbias, gain, bias, 8)),
              (torch.ops.cgthwm.two_hot_decode_inference.default, (torch.randn(6, 101), -10.0, 0.2))]

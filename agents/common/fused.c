@@ -78,10 +78,9 @@ static inline void row_moments(const float *v, int dim, float *mean, float *rstd
 }
 
 /* y = Mish(LayerNorm((x + lbias) keep) gain + bias), keep (rows x dim) the dropout multiplier or NULL;
- * y may be x. For the backward pass, mean and rstd (rows) are written unless NULL, and so is slope =
- * dMish/dh (rows x dim) unless NULL: the backward then needs no exp and no division. */
+ * y may be x. For the backward pass, mean and rstd (rows) are written unless NULL. */
 void forward(const float *x, const float *lbias, const float *keep, const float *gain, const float *bias,
-             float *y, float *mean, float *rstd, float *slope, int64_t rows, int dim, int64_t rows_per_member) {
+             float *y, float *mean, float *rstd, int64_t rows, int dim, int64_t rows_per_member) {
 #pragma omp parallel for schedule(static) if (rows * dim >= PARALLEL_MIN)
     for (int64_t i = 0; i < rows; i++) {
         int64_t k = (i / rows_per_member) * dim;
@@ -100,33 +99,31 @@ void forward(const float *x, const float *lbias, const float *keep, const float 
         }
 #pragma omp simd
         for (int j = 0; j < dim; j++) v[j] = exp_capped(v[j]);  /* v: e from here */
-        if (slope == NULL) {
 #pragma omp simd
-            for (int j = 0; j < dim; j++) yi[j] *= tanh_softplus(v[j]);
-        } else {
-            float *si = slope + i * dim;
-#pragma omp simd
-            for (int j = 0; j < dim; j++) {
-                /* dMish/dh = t + h (1 - t^2) sigmoid(h), sigmoid(h) = e / (e + 1) */
-                float h = yi[j], e = v[j], t = tanh_softplus(e);
-                yi[j] = h * t;
-                si[j] = fmaf(h * (1.0f - t * t), e / (e + 1.0f), t);
-            }
-        }
+        for (int j = 0; j < dim; j++) yi[j] *= tanh_softplus(v[j]);
     }
 }
 
-/* A row's first backward pass: dh = dy slope, dxhat = dh gain into dx, the sums of dxhat and of
- * dxhat xhat that LayerNorm's gradient needs and, with `params` (a constant where it is called, so
- * each call is its own vector loop), the row's share of d gain and d bias. */
-static inline __attribute__((always_inline)) void row_gradients(const float *v, const float *dy, const float *slope,
-                                                                const float *g, float m, float s, float *dx, float *dg,
-                                                                float *db, int dim, int params, float *sum_d,
-                                                                float *sum_dx) {
+/* dMish/dh = t + h (1 - t^2) sigmoid(h), t = n / d, d = n + 2, sigmoid(h) = e / (e + 1); with n + 1 =
+ * (e + 1)^2 that is (n d + 4 h e (e + 1)) / d^2, one division. The backward recomputes it from h rather
+ * than reading one the forward saved: as fast where measured, and one activation less held per layer. */
+static inline float mish_slope(float h) {
+    float e = exp_capped(h < 20.0f ? h : 20.0f), n = e * (e + 2.0f), d = n + 2.0f;
+    return fmaf(n, d, 4.0f * h * e * (e + 1.0f)) / (d * d);
+}
+
+/* A row's first backward pass: dh = dy slope, slope = dMish/dh (`mish`) or SimNorm's output y, dxhat
+ * = dh gain into dx, the sums of dxhat and of dxhat xhat that LayerNorm's gradient needs and, with
+ * `params`, the row's share of d gain and d bias. `mish` and `params` are constants where it is
+ * called, so each call is its own vector loop. */
+static inline __attribute__((always_inline)) void row_gradients(const float *v, const float *dy, const float *y,
+                                                                const float *g, const float *b, float m, float s,
+                                                                float *dx, float *dg, float *db, int dim, int mish,
+                                                                int params, float *sum_d, float *sum_dx) {
     float total_d = 0.0f, total_dx = 0.0f;
 #pragma omp simd reduction(+ : total_d, total_dx)
     for (int j = 0; j < dim; j++) {
-        float xhat = (v[j] - m) * s, dh = dy[j] * slope[j];
+        float xhat = (v[j] - m) * s, dh = dy[j] * (mish ? mish_slope(fmaf(xhat, g[j], b[j])) : y[j]);
         if (params) {
             dg[j] += dh * xhat;
             db[j] += dh;
@@ -139,16 +136,15 @@ static inline __attribute__((always_inline)) void row_gradients(const float *v, 
     *sum_d = total_d, *sum_dx = total_dx;
 }
 
-/* From dy and the forward's slope: dx (= d lbias per row, keep applied) and, unless they are NULL
- * (the parameters take no gradient), d lbias, d gain and d bias (members x dim each). Each of at
- * most `threads` threads sums its rows' share into its own slice of partials (threads x 3 x members
- * x dim, uninitialised), then the slices are added in thread order: the same sums every run, and no
+/* From dy: dx (= d lbias per row, keep applied) and, unless they are NULL (the parameters take no
+ * gradient), d lbias, d gain and d bias (members x dim each). Each of at most `threads` threads sums
+ * its rows' share into its own slice of partials (threads x 3 x members x dim, uninitialised), then the slices are added in thread order: the same sums every run, and no
  * zero-filled buffers or reductions for the caller to launch.
- * group = 0: Mish's, slope = dMish/dh, dh = dy slope. group > 0: SimNorm's, slope = its output y,
- * dh = y (dy - sum over y's group of dy y). */
-void backward(const float *x, const float *lbias, const float *keep, const float *gain, const float *mean,
-              const float *rstd, const float *slope, const float *dy, float *dx, float *dlbias, float *dgain,
-              float *dbias, float *partials,
+ * group = 0: Mish's, dh = dy dMish/dh (y unused). group > 0: SimNorm's, y its output, dh = y (dy - sum
+ * over y's group of dy y) (bias unused). */
+void backward(const float *x, const float *lbias, const float *keep, const float *gain, const float *bias,
+              const float *mean, const float *rstd, const float *y, const float *dy, float *dx, float *dlbias,
+              float *dgain, float *dbias, float *partials,
               int64_t rows, int dim, int64_t rows_per_member, int64_t members, int threads, int group) {
     const int64_t per_param = members * dim, width = 3 * per_param;  /* a slice: d lbias, d gain, d bias */
     float *out[3] = {dlbias, dgain, dbias};
@@ -160,7 +156,8 @@ void backward(const float *x, const float *lbias, const float *keep, const float
 #pragma omp for schedule(static)
         for (int64_t i = 0; i < rows; i++) {
             int64_t k = (i / rows_per_member) * dim;
-            const float *g = gain + k, *dyi = dy + i * dim, *si = slope + i * dim, *ki = keep ? keep + i * dim : NULL;
+            const float *g = gain + k, *b = bias + k, *dyi = dy + i * dim, *ki = keep ? keep + i * dim : NULL;
+            const float *yi = group ? y + i * dim : NULL;
             float *dxi = dx + i * dim;
             float *dl = mine ? mine + k : NULL, *dg = mine ? mine + per_param + k : NULL;
             float *db = mine ? mine + 2 * per_param + k : NULL;
@@ -169,15 +166,20 @@ void backward(const float *x, const float *lbias, const float *keep, const float
             if (group) {  /* dh = y (dy - c), c the group's sum of dy y: the loop below takes dy - c */
                 for (int start = 0; start < dim; start += group) {
                     float c = 0.0f;
-                    for (int j = start; j < start + group; j++) c += dyi[j] * si[j];
+                    for (int j = start; j < start + group; j++) c += dyi[j] * yi[j];
                     for (int j = start; j < start + group; j++) centred[j] = dyi[j] - c;
                 }
                 dyi = centred;
             }
-            if (mine)
-                row_gradients(v, dyi, si, g, m, s, dxi, dg, db, dim, 1, &sum_d, &sum_dx);
-            else  /* inlined with params 0: a loop without the parameter sums (a call kept the test, 2x slower) */
-                row_gradients(v, dyi, si, g, m, s, dxi, NULL, NULL, dim, 0, &sum_d, &sum_dx);
+            /* each inlined with its constants: a loop without the unused work (a call kept the tests, 2x slower) */
+            if (group && mine)
+                row_gradients(v, dyi, yi, g, b, m, s, dxi, dg, db, dim, 0, 1, &sum_d, &sum_dx);
+            else if (group)
+                row_gradients(v, dyi, yi, g, b, m, s, dxi, NULL, NULL, dim, 0, 0, &sum_d, &sum_dx);
+            else if (mine)
+                row_gradients(v, dyi, NULL, g, b, m, s, dxi, dg, db, dim, 1, 1, &sum_d, &sum_dx);
+            else
+                row_gradients(v, dyi, NULL, g, b, m, s, dxi, NULL, NULL, dim, 1, 0, &sum_d, &sum_dx);
             float mean_d = sum_d / dim, mean_dx = sum_dx / dim;
 #pragma omp simd
             for (int j = 0; j < dim; j++) dxi[j] = s * (dxi[j] - mean_d - (v[j] - m) * s * mean_dx);

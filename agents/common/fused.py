@@ -59,8 +59,8 @@ def library() -> ctypes.CDLL | None:
         os.replace(partial, path)  # atomic: parallel test workers may build at the same time
     lib = ctypes.CDLL(str(path))
     floats, i64 = ctypes.c_void_p, ctypes.c_int64
-    lib.forward.argtypes = [floats] * 9 + [i64, ctypes.c_int, i64]
-    lib.backward.argtypes = [floats] * 13 + [i64, ctypes.c_int, i64, i64, ctypes.c_int, ctypes.c_int]
+    lib.forward.argtypes = [floats] * 8 + [i64, ctypes.c_int, i64]
+    lib.backward.argtypes = [floats] * 14 + [i64, ctypes.c_int, i64, i64, ctypes.c_int, ctypes.c_int]
     lib.layer_norm_simnorm.argtypes = [floats] * 7 + [i64, ctypes.c_int, ctypes.c_int]
     lib.two_hot_decode.argtypes = [floats] * 2 + [i64, ctypes.c_int, ctypes.c_float, ctypes.c_float]
     return lib
@@ -93,26 +93,27 @@ def _pointer(t: torch.Tensor | None) -> int | None:
     return None if t is None else t.data_ptr()
 
 
-def _forward(x, lbias, keep, gain, bias, slope, y=None, stats=True):
-    """y (into ``y`` if given, which may be ``x``; and, where ``slope`` is a tensor, dMish/dh into
-    it); the row means and 1 / std, or Nones without ``stats`` (no backward to come)."""
+def _forward(x, lbias, keep, gain, bias, y=None, stats=True):
+    """y (into ``y`` if given, which may be ``x``); the row means and 1 / std, or Nones without
+    ``stats`` (no backward to come)."""
     rows, dim, per_member, _ = _layout(x, gain)
     y = torch.empty_like(x) if y is None else y
     mean, rstd = (x.new_empty(rows), x.new_empty(rows)) if stats else (None, None)
-    library().forward(*map(_pointer, (x, lbias, keep, gain, bias, y, mean, rstd, slope)), rows, dim, per_member)
+    library().forward(*map(_pointer, (x, lbias, keep, gain, bias, y, mean, rstd)), rows, dim, per_member)
     return y, mean, rstd
 
 
-def _backward(x, lbias, keep, gain, mean, rstd, slope, dy, group=0, params=True):
+def _backward(x, lbias, keep, gain, bias, mean, rstd, y, dy, group=0, params=True):
     """The gradients of x and (with ``params``; else Nones) of lbias, gain and bias: through Mish
-    (``group`` 0, ``slope`` its dMish/dh) or through SimNorm (its ``group``, ``slope`` its output)."""
+    (``group`` 0, ``y`` None: the kernel recomputes dMish/dh) or through SimNorm (its ``group``, ``y``
+    its output)."""
     dy = dy.contiguous()
     rows, dim, per_member, members = _layout(x, gain)
     threads = torch.get_num_threads()  # each thread sums its rows' parameter gradients apart
     dx = torch.empty_like(x)
     dlbias, dgain, dbias = (torch.empty_like(gain) for _ in range(3)) if params else (None,) * 3
     partials = x.new_empty(threads, 3, members, dim) if params else None
-    library().backward(*map(_pointer, (x, lbias, keep, gain, mean, rstd, slope, dy, dx, dlbias, dgain, dbias,
+    library().backward(*map(_pointer, (x, lbias, keep, gain, bias, mean, rstd, y, dy, dx, dlbias, dgain, dbias,
                                        partials)), rows, dim, per_member, members, threads, group)
     return dx, dlbias, dgain, dbias
 
@@ -122,16 +123,15 @@ class _LayerNormMish(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx, x, lbias, gain, bias, keep):
-        slope = torch.empty_like(x)
-        y, mean, rstd = _forward(x, lbias, keep, gain, bias, slope)
-        ctx.save_for_backward(x, lbias, gain, mean, rstd, slope, keep)
+        y, mean, rstd = _forward(x, lbias, keep, gain, bias)
+        ctx.save_for_backward(x, lbias, gain, bias, mean, rstd, keep)
         return y
 
     @staticmethod
     def backward(ctx, dy):
-        x, lbias, gain, mean, rstd, slope, keep = ctx.saved_tensors
+        x, lbias, gain, bias, mean, rstd, keep = ctx.saved_tensors
         params = any(ctx.needs_input_grad[1:4])  # not for detached parameters (the policy objective's Q)
-        return *_backward(x, lbias, keep, gain, mean, rstd, slope, dy, params=params), None
+        return *_backward(x, lbias, keep, gain, bias, mean, rstd, None, dy, params=params), None
 
 
 # The same kernels as torch operators, for torch.compile's graphs: they call them as opaque kernels,
@@ -141,41 +141,40 @@ _DENSE = [torch.Tag.needs_contiguous_strides]  # the kernels read rows by pointe
 
 @torch.library.custom_op("cgthwm::layer_norm_mish", mutates_args=(), tags=_DENSE)
 def _layer_norm_mish_op(x: torch.Tensor, lbias: torch.Tensor, gain: torch.Tensor, bias: torch.Tensor,
-                        keep: torch.Tensor | None, grad: bool) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor,
-                                                                        torch.Tensor]:
-    """y, the row means, 1 / std and (with ``grad``; else empty) dMish/dh."""
-    slope = torch.empty_like(x) if grad else x.new_empty(0)
-    return *_forward(x, lbias, keep, gain, bias, slope if grad else None), slope
+                        keep: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """y, the row means and 1 / std."""
+    return _forward(x, lbias, keep, gain, bias)
 
 
 @_layer_norm_mish_op.register_fake
-def _(x, lbias, gain, bias, keep, grad):
+def _(x, lbias, gain, bias, keep):
     rows = x.numel() // x.shape[-1]
-    return torch.empty_like(x), x.new_empty(rows), x.new_empty(rows), torch.empty_like(x) if grad else x.new_empty(0)
+    return torch.empty_like(x), x.new_empty(rows), x.new_empty(rows)
 
 
 @torch.library.custom_op("cgthwm::layer_norm_backward", mutates_args=(), tags=_DENSE)
 def _layer_norm_backward_op(x: torch.Tensor, lbias: torch.Tensor, keep: torch.Tensor | None, gain: torch.Tensor,
-                            mean: torch.Tensor, rstd: torch.Tensor, slope: torch.Tensor, dy: torch.Tensor,
-                            group: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+                            bias: torch.Tensor, mean: torch.Tensor, rstd: torch.Tensor, y: torch.Tensor | None,
+                            dy: torch.Tensor, group: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor,
+                                                                    torch.Tensor]:
     """Both layers' backward: through Mish (``group`` 0) or through SimNorm (see ``_backward``)."""
-    return _backward(x, lbias, keep, gain, mean, rstd, slope, dy, group)
+    return _backward(x, lbias, keep, gain, bias, mean, rstd, y, dy, group)
 
 
 @_layer_norm_backward_op.register_fake
-def _(x, lbias, keep, gain, mean, rstd, slope, dy, group):
+def _(x, lbias, keep, gain, bias, mean, rstd, y, dy, group):
     return torch.empty_like(x), torch.empty_like(gain), torch.empty_like(gain), torch.empty_like(gain)
 
 
 def _save_for_op_backward(ctx, inputs, output):
-    x, lbias, gain, _, keep, _ = inputs
-    _, mean, rstd, slope = output
-    ctx.save_for_backward(x, lbias, gain, mean, rstd, slope, keep)
+    x, lbias, gain, bias, keep = inputs
+    _, mean, rstd = output
+    ctx.save_for_backward(x, lbias, gain, bias, mean, rstd, keep)
 
 
 def _op_backward(ctx, dy, *_):
-    x, lbias, gain, mean, rstd, slope, keep = ctx.saved_tensors
-    return *_layer_norm_backward_op(x, lbias, keep, gain, mean, rstd, slope, dy, 0), None, None
+    x, lbias, gain, bias, mean, rstd, keep = ctx.saved_tensors
+    return *_layer_norm_backward_op(x, lbias, keep, gain, bias, mean, rstd, None, dy, 0), None
 
 
 _layer_norm_mish_op.register_autograd(_op_backward, setup_context=_save_for_op_backward)
@@ -195,14 +194,14 @@ def _(x, lbias, gain, bias, group):
 
 
 def _save_for_simnorm_backward(ctx, inputs, output):
-    x, lbias, gain, _, ctx.group = inputs
+    x, lbias, gain, bias, ctx.group = inputs
     y, mean, rstd = output
-    ctx.save_for_backward(x, lbias, gain, mean, rstd, y)
+    ctx.save_for_backward(x, lbias, gain, bias, mean, rstd, y)
 
 
 def _simnorm_op_backward(ctx, dy, *_):
-    x, lbias, gain, mean, rstd, y = ctx.saved_tensors
-    return *_layer_norm_backward_op(x, lbias, None, gain, mean, rstd, y, dy, ctx.group), None
+    x, lbias, gain, bias, mean, rstd, y = ctx.saved_tensors
+    return *_layer_norm_backward_op(x, lbias, None, gain, bias, mean, rstd, y, dy, ctx.group), None
 
 
 _layer_norm_simnorm_op.register_autograd(_simnorm_op_backward, setup_context=_save_for_simnorm_backward)
@@ -213,19 +212,19 @@ def linear_bias_layer_norm_mish(x: torch.Tensor, lbias: torch.Tensor, gain: torc
     """Mish(LayerNorm((x + lbias) keep) gain + bias) over the last dim, ``x`` a matrix product
     without its bias ``lbias``, ``keep`` (like ``x``) dropout's multiplier or None; ``lbias``,
     ``gain`` and ``bias`` are (dim) vectors, or (K, 1, dim) for an ensemble's (K, N, dim). Needs
-    ``usable(x)``. Without a gradient to take (planning) it writes no slope for a backward, and
-    outside torch.compile it records nothing for autograd and ``in_place`` writes the result over
-    ``x`` (whose rows are then still in cache)."""
+    ``usable(x)``. Without a gradient to take (planning) it writes no row statistics for a backward,
+    and outside torch.compile it records nothing for autograd and ``in_place`` writes the result
+    over ``x`` (whose rows are then still in cache)."""
     x, lbias, gain, bias = x.contiguous(), lbias.contiguous(), gain.contiguous(), bias.contiguous()
     keep = None if keep is None else keep.contiguous()
     grad = torch.is_grad_enabled() and any(t.requires_grad for t in (x, lbias, gain, bias))
     if torch.compiler.is_compiling():
         if grad:
-            return _layer_norm_mish_op(x, lbias, gain, bias, keep, grad)[0]
+            return _layer_norm_mish_op(x, lbias, gain, bias, keep)[0]
         return torch.ops.cgthwm.layer_norm_mish_inference(x, lbias, gain, bias, keep)
     if grad:
         return _LayerNormMish.apply(x, lbias, gain, bias, keep)
-    return _forward(x, lbias, keep, gain, bias, None, x if in_place else None, stats=False)[0]
+    return _forward(x, lbias, keep, gain, bias, x if in_place else None, stats=False)[0]
 
 
 class _LayerNormSimNorm(torch.autograd.Function):
@@ -233,14 +232,14 @@ class _LayerNormSimNorm(torch.autograd.Function):
     def forward(ctx, x, lbias, gain, bias, group):
         y, mean, rstd = _simnorm_with_stats(x, lbias, gain, bias, group)
         ctx.group = group
-        ctx.save_for_backward(x, lbias, gain, mean, rstd, y)
+        ctx.save_for_backward(x, lbias, gain, bias, mean, rstd, y)
         return y
 
     @staticmethod
     def backward(ctx, dy):
-        x, lbias, gain, mean, rstd, y = ctx.saved_tensors
+        x, lbias, gain, bias, mean, rstd, y = ctx.saved_tensors
         params = any(ctx.needs_input_grad[1:4])
-        return *_backward(x, lbias, None, gain, mean, rstd, y, dy, ctx.group, params), None
+        return *_backward(x, lbias, None, gain, bias, mean, rstd, y, dy, ctx.group, params), None
 
 
 def _simnorm_with_stats(x, lbias, gain, bias, group):
@@ -298,7 +297,7 @@ _INFERENCE.define("layer_norm_simnorm_inference(Tensor x, Tensor lbias, Tensor g
                   tags=_DENSE)
 _INFERENCE.define("two_hot_decode_inference(Tensor logits, float vmin, float step) -> Tensor", tags=_DENSE)
 _INFERENCE.impl("layer_norm_mish_inference",
-                lambda x, lbias, gain, bias, keep: _forward(x, lbias, keep, gain, bias, None, stats=False)[0], "CPU")
+                lambda x, lbias, gain, bias, keep: _forward(x, lbias, keep, gain, bias, stats=False)[0], "CPU")
 _INFERENCE.impl("layer_norm_simnorm_inference",
                 lambda x, lbias, gain, bias, group: _simnorm_forward(x, lbias, gain, bias, group, torch.empty_like(x)),
                 "CPU")
