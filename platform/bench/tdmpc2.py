@@ -10,8 +10,9 @@ unmodified by ``official_tdmpc2_harness.py`` under ``--official-python`` (a venv
 2.13.0 and tensordict 0.12.4, which this project does not install; newer tensordict breaks the
 official code). The official code runs ``--official-rounds`` times, each run between two
 measurements of ours and compared with their mean: this machine's speed drifts by 1.4x in minutes.
-``--compile`` adds a row for the GPU path (``compile=true``: torch.compile, the plan as a CUDA graph
-on CUDA), timed after its compilation. On the CPU every size also gets a ``floor`` row: the matrix
+``--compile`` adds rows for the GPU path (``compile=true``: torch.compile, the plan as a CUDA graph
+on CUDA): compiled first, then timed beside ours in each of ours' slots, so each official run is
+compared with the compiled measurements around it as with ours. On the CPU every size also gets a ``floor`` row: the matrix
 products that our plan and update perform (recorded from one call each, forward and backward),
 timed alone on random operands of the same shapes (``matmul_floor.py``); each row then reads as
 ours / official / floor. Every timed call of ours is followed by its floor, and each ``/ floor``
@@ -115,14 +116,21 @@ def measure_official(source: str, python: str, model_size: int, threads: int) ->
 def table(model_size: int, args) -> None:
     agent, work = _work(model_size, args.device)
     floor = floors(work) if args.device == "cpu" else None
-    rows = [("ours (1)", measure(agent, work, args.repeats, args.device, floor))]
+    compiled = _work(model_size, args.device, compile_=True) if args.compile else None
+    compile_s = measure(*compiled, 1, args.device, None, warmup=4) if compiled else None  # compiles
+
+    def ours(i: int) -> list:
+        """Ours, and compiled beside it, in the same slot between two official runs."""
+        slot = [(f"ours ({i})", measure(agent, work, args.repeats, args.device, floor))]
+        if compiled:
+            slot.append((f"compiled ({i})", measure(*compiled, args.repeats, args.device, floor)))
+        return slot
+
+    rows = ours(1)
     for i in range(1, args.official_rounds + 1 if args.official_src else 1):  # ours, official, ours, official, ...
         measured = measure_official(args.official_src, args.official_python, model_size, args.threads)
         rows.append((f"official ({i})", measured))
-        rows.append((f"ours ({i + 1})", measure(agent, work, args.repeats, args.device, floor)))
-    if args.compile:
-        compiled_agent, compiled_work = _work(model_size, args.device, compile_=True)
-        rows.append(("ours compiled", measure(compiled_agent, compiled_work, args.repeats, args.device, floor, 4)))
+        rows.extend(ours(i + 1))
     if floor:
         rows.append(("floor (matmuls)", {"params": agent.parameter_count, "plan_ms": rows[0][1]["plan_floor_ms"],
                                          "update_ms": rows[0][1]["update_floor_ms"]}))
@@ -131,16 +139,17 @@ def table(model_size: int, args) -> None:
     for name, row in rows:
         print(f"{name:16s}{int(row['params']):>10d}{row['plan_ms']:>10.1f}{row['update_ms']:>11.1f}")
     named = dict(rows)
-    if args.compile:
-        print(f"compiled: its first 4 calls (compilation) took {named['ours compiled']['plan_warmup_s']:.0f} s (plan) "
-              f"and {named['ours compiled']['update_warmup_s']:.0f} s (update)")
+    if compiled:
+        print(f"compiled: its first 4 calls (compilation) took {compile_s['plan_warmup_s']:.0f} s (plan) "
+              f"and {compile_s['update_warmup_s']:.0f} s (update)")
     if args.official_src:  # each official run against the mean of ours just before and just after it
         for k in ("plan", "update"):
-            ratios = [named[f"official ({i})"][f"{k}_ms"] * 2 / (named[f"ours ({i})"][f"{k}_ms"]
-                                                               + named[f"ours ({i + 1})"][f"{k}_ms"])
-                      for i in range(1, args.official_rounds + 1)]
-            print(f"speed-up over official, {k}: median {statistics.median(ratios):.2f}x of "
-                  f"{', '.join(f'{r:.2f}x' for r in ratios)} (each official run against ours before and after it)")
+            for label, who in (("", "ours"), (", compiled", "compiled"))[:2 if compiled else 1]:
+                ratios = [named[f"official ({i})"][f"{k}_ms"] * 2 / (named[f"{who} ({i})"][f"{k}_ms"]
+                                                                   + named[f"{who} ({i + 1})"][f"{k}_ms"])
+                          for i in range(1, args.official_rounds + 1)]
+                print(f"speed-up over official, {k}{label}: median {statistics.median(ratios):.2f}x of "
+                      f"{', '.join(f'{r:.2f}x' for r in ratios)} (each official run against {who} before and after it)")
             own = [named[f"official ({i})"][f"{k}_over_own"] for i in range(1, args.official_rounds + 1)]
             gflop = named["official (1)"][f"{k}_own_gflop"]
             print(f"official / its own products ({gflop:.2f} GFLOP), {k}: median {statistics.median(own):.2f}x of "
@@ -148,10 +157,6 @@ def table(model_size: int, args) -> None:
             if floor:  # ours <= official / 2 = own ratio x its products' time / 2, at one GFLOP/s for both
                 print(f"  so 2x over official asks ours / floor <= "
                       f"{statistics.median(own) * gflop / floor[k][1] / 2:.2f}x ({floor[k][1]:.2f} GFLOP ours)")
-            if args.compile:  # measured once, after the official runs
-                official = statistics.median(named[f"official ({i})"][f"{k}_ms"] for i in range(1, args.official_rounds + 1))
-                print(f"speed-up over official, {k}, compiled: {official / named['ours compiled'][f'{k}_ms']:.2f}x "
-                      f"(the official runs' median against the compiled measurement)")
     if floor:
         print(f"floor: {floor['plan'][1]:.2f} and {floor['update'][1]:.2f} GFLOP, at "
               f"{floor['plan'][1] / named['floor (matmuls)']['plan_ms'] * 1000:.0f} and "
