@@ -138,10 +138,11 @@ static inline __attribute__((always_inline)) void row_gradients(const float *v, 
 
 /* From dy: dx (= d lbias per row, keep applied) and, unless they are NULL (the parameters take no
  * gradient), d lbias, d gain and d bias (members x dim each). Each of at most `threads` threads sums
- * its rows' share into its own slice of partials (threads x 3 x members x dim, uninitialised), then the slices are added in thread order: the same sums every run, and no
- * zero-filled buffers or reductions for the caller to launch.
+ * its rows' share into its own slice of partials (threads x 3 x members x dim, uninitialised), then
+ * the slices are added in thread order: the same sums every run, and no zero-filled buffers or
+ * reductions for the caller to launch.
  * group = 0: Mish's, dh = dy dMish/dh (y unused). group > 0: SimNorm's, y its output, dh = y (dy - sum
- * over y's group of dy y) (bias unused). */
+ * over y's group of dy y) (bias unused: may be NULL). */
 void backward(const float *x, const float *lbias, const float *keep, const float *gain, const float *bias,
               const float *mean, const float *rstd, const float *y, const float *dy, float *dx, float *dlbias,
               float *dgain, float *dbias, float *partials,
@@ -156,7 +157,8 @@ void backward(const float *x, const float *lbias, const float *keep, const float
 #pragma omp for schedule(static)
         for (int64_t i = 0; i < rows; i++) {
             int64_t k = (i / rows_per_member) * dim;
-            const float *g = gain + k, *b = bias + k, *dyi = dy + i * dim, *ki = keep ? keep + i * dim : NULL;
+            const float *g = gain + k, *b = bias ? bias + k : NULL, *dyi = dy + i * dim;
+            const float *ki = keep ? keep + i * dim : NULL;
             const float *yi = group ? y + i * dim : NULL;
             float *dxi = dx + i * dim;
             float *dl = mine ? mine + k : NULL, *dg = mine ? mine + per_param + k : NULL;
@@ -175,11 +177,11 @@ void backward(const float *x, const float *lbias, const float *keep, const float
             if (group && mine)
                 row_gradients(v, dyi, yi, g, b, m, s, dxi, dg, db, dim, 0, 1, &sum_d, &sum_dx);
             else if (group)
-                row_gradients(v, dyi, yi, g, b, m, s, dxi, NULL, NULL, dim, 0, 0, &sum_d, &sum_dx);
+                row_gradients(v, dyi, yi, g, b, m, s, dxi, dg, db, dim, 0, 0, &sum_d, &sum_dx);
             else if (mine)
-                row_gradients(v, dyi, NULL, g, b, m, s, dxi, dg, db, dim, 1, 1, &sum_d, &sum_dx);
+                row_gradients(v, dyi, yi, g, b, m, s, dxi, dg, db, dim, 1, 1, &sum_d, &sum_dx);
             else
-                row_gradients(v, dyi, NULL, g, b, m, s, dxi, NULL, NULL, dim, 1, 0, &sum_d, &sum_dx);
+                row_gradients(v, dyi, yi, g, b, m, s, dxi, dg, db, dim, 1, 0, &sum_d, &sum_dx);
             float mean_d = sum_d / dim, mean_dx = sum_dx / dim;
 #pragma omp simd
             for (int j = 0; j < dim; j++) dxi[j] = s * (dxi[j] - mean_d - (v[j] - m) * s * mean_dx);

@@ -105,8 +105,8 @@ def _forward(x, lbias, keep, gain, bias, y=None, stats=True):
 
 def _backward(x, lbias, keep, gain, bias, mean, rstd, y, dy, group=0, params=True):
     """The gradients of x and (with ``params``; else Nones) of lbias, gain and bias: through Mish
-    (``group`` 0, ``y`` None: the kernel recomputes dMish/dh) or through SimNorm (its ``group``, ``y``
-    its output)."""
+    (``group`` 0, ``y`` None: the kernel recomputes dMish/dh from ``bias`` and the rest) or through
+    SimNorm (its ``group``, ``y`` its output, ``bias`` None: the gradient does not read it)."""
     dy = dy.contiguous()
     rows, dim, per_member, members = _layout(x, gain)
     threads = torch.get_num_threads()  # each thread sums its rows' parameter gradients apart
@@ -146,15 +146,18 @@ def _layer_norm_mish_op(x: torch.Tensor, lbias: torch.Tensor, gain: torch.Tensor
     return _forward(x, lbias, keep, gain, bias)
 
 
-@_layer_norm_mish_op.register_fake
-def _(x, lbias, gain, bias, keep):
+def _output_and_row_stats(x, *_):
+    """The fake (shape-only) result of both forward operators with a gradient."""
     rows = x.numel() // x.shape[-1]
     return torch.empty_like(x), x.new_empty(rows), x.new_empty(rows)
 
 
+_layer_norm_mish_op.register_fake(_output_and_row_stats)
+
+
 @torch.library.custom_op("cgthwm::layer_norm_backward", mutates_args=(), tags=_DENSE)
 def _layer_norm_backward_op(x: torch.Tensor, lbias: torch.Tensor, keep: torch.Tensor | None, gain: torch.Tensor,
-                            bias: torch.Tensor, mean: torch.Tensor, rstd: torch.Tensor, y: torch.Tensor | None,
+                            bias: torch.Tensor | None, mean: torch.Tensor, rstd: torch.Tensor, y: torch.Tensor | None,
                             dy: torch.Tensor, group: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor,
                                                                     torch.Tensor]:
     """Both layers' backward: through Mish (``group`` 0) or through SimNorm (see ``_backward``)."""
@@ -187,21 +190,18 @@ def _layer_norm_simnorm_op(x: torch.Tensor, lbias: torch.Tensor, gain: torch.Ten
     return _simnorm_with_stats(x, lbias, gain, bias, group)
 
 
-@_layer_norm_simnorm_op.register_fake
-def _(x, lbias, gain, bias, group):
-    rows = x.numel() // x.shape[-1]
-    return torch.empty_like(x), x.new_empty(rows), x.new_empty(rows)
+_layer_norm_simnorm_op.register_fake(_output_and_row_stats)
 
 
 def _save_for_simnorm_backward(ctx, inputs, output):
-    x, lbias, gain, bias, ctx.group = inputs
+    x, lbias, gain, _, ctx.group = inputs
     y, mean, rstd = output
-    ctx.save_for_backward(x, lbias, gain, bias, mean, rstd, y)
+    ctx.save_for_backward(x, lbias, gain, mean, rstd, y)
 
 
 def _simnorm_op_backward(ctx, dy, *_):
-    x, lbias, gain, bias, mean, rstd, y = ctx.saved_tensors
-    return *_layer_norm_backward_op(x, lbias, None, gain, bias, mean, rstd, y, dy, ctx.group), None
+    x, lbias, gain, mean, rstd, y = ctx.saved_tensors
+    return *_layer_norm_backward_op(x, lbias, None, gain, None, mean, rstd, y, dy, ctx.group), None
 
 
 _layer_norm_simnorm_op.register_autograd(_simnorm_op_backward, setup_context=_save_for_simnorm_backward)
@@ -232,14 +232,14 @@ class _LayerNormSimNorm(torch.autograd.Function):
     def forward(ctx, x, lbias, gain, bias, group):
         y, mean, rstd = _simnorm_with_stats(x, lbias, gain, bias, group)
         ctx.group = group
-        ctx.save_for_backward(x, lbias, gain, bias, mean, rstd, y)
+        ctx.save_for_backward(x, lbias, gain, mean, rstd, y)
         return y
 
     @staticmethod
     def backward(ctx, dy):
-        x, lbias, gain, bias, mean, rstd, y = ctx.saved_tensors
+        x, lbias, gain, mean, rstd, y = ctx.saved_tensors
         params = any(ctx.needs_input_grad[1:4])
-        return *_backward(x, lbias, None, gain, bias, mean, rstd, y, dy, ctx.group, params), None
+        return *_backward(x, lbias, None, gain, None, mean, rstd, y, dy, ctx.group, params), None
 
 
 def _simnorm_with_stats(x, lbias, gain, bias, group):

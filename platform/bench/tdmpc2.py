@@ -12,10 +12,10 @@ official code). The official code runs ``--official-rounds`` times, each run bet
 measurements of ours and compared with their mean: this machine's speed drifts by 1.4x in minutes.
 ``--compile`` adds rows for the GPU path (``compile=true``: torch.compile, the plan as a CUDA graph
 on CUDA): compiled first, then timed beside ours in each of ours' slots, so each official run is
-compared with the compiled measurements around it as with ours. On the CPU every size also gets a ``floor`` row: the matrix
-products that our plan and update perform (recorded from one call each, forward and backward),
-timed alone on random operands of the same shapes (``matmul_floor.py``); each row then reads as
-ours / official / floor. Every timed call of ours is followed by its floor, and each ``/ floor``
+compared with the compiled measurements around it as with ours. On the CPU every size also gets a
+``floor`` row: the matrix products that our plan and update perform (recorded from one call each,
+forward and backward), timed alone on random operands of the same shapes (``matmul_floor.py``);
+each row then reads as ours / official / floor. Every timed call of ours is followed by its floor, and each ``/ floor``
 line is the median of those pairs' ratios, so the machine's drift over minutes cancels out. The
 official harness does the same with the official code's own products, so each run also prints the
 official code's time over them and what it implies: the ratio to our floor that 2x over official asks.
@@ -144,7 +144,7 @@ def table(model_size: int, args) -> None:
               f"and {compile_s['update_warmup_s']:.0f} s (update)")
     if args.official_src:  # each official run against the mean of ours just before and just after it
         for k in ("plan", "update"):
-            for label, who in (("", "ours"), (", compiled", "compiled"))[:2 if compiled else 1]:
+            for label, who in [("", "ours")] + ([(", compiled", "compiled")] if compiled else []):
                 ratios = [named[f"official ({i})"][f"{k}_ms"] * 2 / (named[f"{who} ({i})"][f"{k}_ms"]
                                                                    + named[f"{who} ({i + 1})"][f"{k}_ms"])
                           for i in range(1, args.official_rounds + 1)]
