@@ -89,6 +89,10 @@ def _layout(x: torch.Tensor, gain: torch.Tensor) -> tuple[int, int, int, int]:
     return rows, dim, rows // members, members
 
 
+# The functions that call the built library, one per C entry point (platform/bench/kernel_floor.py times them).
+KERNEL_CALLS = ("_forward", "_backward", "_simnorm_forward", "_decode")
+
+
 def _pointer(t: torch.Tensor | None) -> int | None:
     return None if t is None else t.data_ptr()
 

@@ -19,6 +19,8 @@ each row then reads as ours / official / floor. Every timed call of ours is foll
 line is the median of those pairs' ratios, so the machine's drift over minutes cancels out. The
 official harness does the same with the official code's own products, so each run also prints the
 official code's time over them and what it implies: the ratio to our floor that 2x over official asks.
+A last line gives (floor + our C kernels) / floor, the kernels each timed hot (``kernel_floor.py``):
+how close to the floor ours could come if every other operator and all of Python cost nothing.
 """
 from __future__ import annotations
 
@@ -78,6 +80,15 @@ def floors(work: dict) -> dict:
     return out
 
 
+def kernel_shares(work: dict, floor: dict, repeats: int) -> dict[str, float]:
+    """Per piece of work (CPU): its C kernels' time (``kernel_floor``: each call repeated hot) over its
+    floor's, the median of pairs taken one after the other (drift cancels as in ``measure``)."""
+    from platform.bench.kernel_floor import kernel_seconds
+
+    return {name: statistics.median(kernel_seconds(fn) / _seconds(floor[name][0], "cpu") for _ in range(repeats))
+            for name, fn in work.items()}
+
+
 def measure(agent, work: dict, repeats: int, device: str, floor: dict | None, warmup: int = 2) -> dict[str, float]:
     """Median ms of each piece of work after ``warmup`` calls (compiled: they compile). With a
     ``floor``, each call is followed by its floor's, and ``<name>_ratio`` is the median of these
@@ -116,6 +127,7 @@ def measure_official(source: str, python: str, model_size: int, threads: int) ->
 def table(model_size: int, args) -> None:
     agent, work = _work(model_size, args.device)
     floor = floors(work) if args.device == "cpu" else None
+    shares = kernel_shares(work, floor, args.repeats) if floor else None
     compiled = _work(model_size, args.device, compile_=True) if args.compile else None
     compile_s = measure(*compiled, 1, args.device, None, warmup=4) if compiled else None  # compiles
 
@@ -164,6 +176,8 @@ def table(model_size: int, args) -> None:
         for name, row in rows:
             if "plan_ratio" in row:  # medians of the paired ratios
                 print(f"{name} / floor: plan {row['plan_ratio']:.2f}x, update {row['update_ratio']:.2f}x")
+        print(f"(floor + our C kernels) / floor: plan {1 + shares['plan']:.2f}x, update {1 + shares['update']:.2f}x "
+              f"(ours / floor if every other operator and all of Python cost nothing; the kernels each timed hot)")
 
 
 def count(text: str) -> int:
