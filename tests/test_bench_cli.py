@@ -1,9 +1,16 @@
-"""The speed benchmark's flags: a bad value stops it with one error line before anything is timed."""
+"""The speed benchmark: a bad flag value stops it with one error line before anything is timed, and
+its kernel timer leaves what it times as it is."""
+import ast
+import inspect
 import subprocess
 import sys
 
 import pytest
+import torch
 
+from agents.common import fused
+from platform.bench.kernel_floor import kernel_seconds
+from platform.bench.tdmpc2 import _work
 from tests.helpers import ROOT
 
 
@@ -19,15 +26,6 @@ def test_a_bad_count_stops_the_bench_before_it_builds_an_agent(flag, value):
 def test_timing_the_kernels_hot_leaves_plans_and_updates_as_they_are():
     """The bench's `(floor + our C kernels)` line runs every kernel call twice: the second run must
     not reach the results (a kernel that writes over its input is repeated on a copy)."""
-    import torch
-
-    import ast
-    import inspect
-
-    from agents.common import fused
-    from platform.bench.kernel_floor import kernel_seconds
-    from platform.bench.tdmpc2 import _work
-
     callers = {node.name for node in ast.walk(ast.parse(inspect.getsource(fused)))
                if isinstance(node, ast.FunctionDef) and "library()." in ast.unparse(node)}
     assert callers == set(fused.KERNEL_CALLS), "every function calling the C library must be timed"
@@ -38,11 +36,15 @@ def test_timing_the_kernels_hot_leaves_plans_and_updates_as_they_are():
         agent, work = _work(1, "cpu")
         out, seconds = [], []
         for name in ("plan", "update", "plan"):  # the update trains with dropout; the second plan sees its result
-            step = lambda: out.append(work[name]())  # noqa: E731
-            seconds.append(kernel_seconds(step) if timed else step())
+            def step(name=name):
+                out.append(work[name]())
+            if timed:
+                seconds.append(kernel_seconds(step))
+            else:
+                step()
         runs.append((out, [p.detach().clone() for p in agent.model.parameters()], seconds))
     (plain, plain_params, _), (timed, timed_params, seconds) = runs
-    assert all(s > 0 for s in seconds)
+    assert len(seconds) == 3 and all(s > 0 for s in seconds)
     assert {name: getattr(fused, name) for name in fused.KERNEL_CALLS} == originals
     for a, b in zip(plain, timed):
         if isinstance(a, dict):
