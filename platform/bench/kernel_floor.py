@@ -8,18 +8,19 @@ what a plan or an update would take if every other operator and all of Python co
 """
 from __future__ import annotations
 
-import contextlib
 import time
 
 from agents.common import fused
 
 
-@contextlib.contextmanager
-def _repeated(total: list[float]):
+def kernel_seconds(fn) -> float:
+    """The C kernels' time in one call of ``fn``, each kernel call timed when repeated hot."""
+    total = 0.0
     originals = {name: getattr(fused, name) for name in fused.KERNEL_CALLS}
 
     def repeating(call):
         def wrapper(*args, **kwargs):
+            nonlocal total
             first = args[0]
             if any(value is first for value in (*args[1:], *kwargs.values())):  # it writes over its input:
                 copy = first.clone()  # the repeat runs on what the first call read
@@ -30,22 +31,15 @@ def _repeated(total: list[float]):
             out = call(*args, **kwargs)
             start = time.perf_counter()
             call(*args_again, **kwargs_again)
-            total[0] += time.perf_counter() - start
+            total += time.perf_counter() - start
             return out
         return wrapper
 
     try:
         for name, call in originals.items():
             setattr(fused, name, repeating(call))
-        yield
+        fn()
     finally:
         for name, call in originals.items():
             setattr(fused, name, call)
-
-
-def kernel_seconds(fn) -> float:
-    """The C kernels' time in one call of ``fn``, each kernel call timed when repeated hot."""
-    total = [0.0]
-    with _repeated(total):
-        fn()
-    return total[0]
+    return total

@@ -15,10 +15,11 @@ on CUDA): compiled first, then timed beside ours in each of ours' slots, so each
 compared with the compiled measurements around it as with ours. On the CPU every size also gets a
 ``floor`` row: the matrix products that our plan and update perform (recorded from one call each,
 forward and backward), timed alone on random operands of the same shapes (``matmul_floor.py``);
-each row then reads as ours / official / floor. Every timed call of ours is followed by its floor, and each ``/ floor``
-line is the median of those pairs' ratios, so the machine's drift over minutes cancels out. The
-official harness does the same with the official code's own products, so each run also prints the
-official code's time over them and what it implies: the ratio to our floor that 2x over official asks.
+each row then reads as ours / official / floor. Every timed call of ours is followed by its floor,
+and each ``/ floor`` line is the median of those pairs' ratios, so the machine's drift over minutes
+cancels out. The official harness does the same with the official code's own products, so each run
+also prints the official code's time over them and what it implies: the ratio to our floor that 2x
+over official asks.
 A last line gives (floor + our C kernels) / floor, the kernels each timed hot (``kernel_floor.py``):
 how close to the floor ours could come if every other operator and all of Python cost nothing.
 """
