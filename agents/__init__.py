@@ -10,7 +10,7 @@ AGENTS = tuple(PARAMS)  # the methods, each with its hyperparameter schema
 
 # method -> the module and class that implement it (imported on demand: torch and SB3 are slow to load)
 _CLASSES = {"cgthwm": "agents.cgthwm:CGTHWMAgent", "tdmpc2": "agents.tdmpc2:TDMPC2Agent",
-            "tdmpc": "agents.tdmpc:TDMPCAgent", "sac": "agents.sb3:SB3Agent", "ppo": "agents.sb3:SB3Agent",
+            "tdmpc": "agents.tdmpc:TDMPCAgent", "sac": "agents.sb3:SACAgent", "ppo": "agents.sb3:PPOAgent",
             "modem": "agents.modem:MoDemAgent", "demo3": "agents.demo3:DEMO3Agent"}
 assert set(_CLASSES) == set(PARAMS), "every method in agents/params.py needs its class here"
 

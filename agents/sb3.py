@@ -5,6 +5,8 @@ exactly as for every other agent, so logging and evaluation are identical across
 """
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
+
 import gymnasium as gym
 import numpy as np
 import torch
@@ -80,29 +82,21 @@ class StagedSB3Replay:
 COUNTERS = ("num_timesteps", "_n_updates", "_current_progress_remaining")  # SB3's, kept by checkpoints
 
 
-class SB3Agent:
+class _SB3Agent(ABC):
+    """What SAC and PPO share: SB3's model on the flattened observation, evaluation actions, and the
+    checkpoint's common part. Each subclass names its SB3 ``algorithm`` and implements exploring,
+    recording and updating, and what else its checkpoint holds."""
+
     resolved_params = staticmethod(dict)  # SB3's values are all explicit
+    algorithm: type  # SB3's class
 
     def __init__(self, obs_space: gym.spaces.Dict, action_space: gym.spaces.Box,
                  params: dict, seed: int, device: str = "cpu"):
-        params = dict(params)
-        name = params.pop("name")  # sac | ppo
+        params = {k: v for k, v in params.items() if k != "name"}
         net_arch = list(params.pop("net_arch"))
         flat_space = gym.spaces.Box(-np.inf, np.inf, (flat_dim(obs_space),), np.float32)
-        env = _Spaces(flat_space, action_space)
-        self.name = name
-        if name == "sac":
-            self.learning_starts = params.pop("learning_starts")
-            self.gradient_steps = params.pop("gradient_steps")
-            self.model = SAC("MlpPolicy", env, policy_kwargs={"net_arch": net_arch}, seed=seed,
-                             device=device, learning_starts=self.learning_starts, **params)
-        elif name == "ppo":
-            self.model = PPO("MlpPolicy", env, policy_kwargs={"net_arch": net_arch}, seed=seed,
-                             device=device, **params)
-            self._episode_start = True
-            self._pending = None  # value and log-prob of the last exploring action
-        else:
-            raise ValueError(f"SB3Agent has no algorithm {name!r}")
+        self.model = self.algorithm("MlpPolicy", _Spaces(flat_space, action_space),
+                                    policy_kwargs={"net_arch": net_arch}, seed=seed, device=device, **params)
         self.model.set_logger(Logger(folder=None, output_formats=[]))
         self.steps = 0
 
@@ -120,20 +114,133 @@ class SB3Agent:
         return None
 
     def stage_replay(self, mix) -> None:
-        if self.name == "sac":  # PPO is on-policy: nothing is replayed
-            self.model.replay_buffer = StagedSB3Replay(self.model.replay_buffer, mix, self.model.seed or 0)
+        pass  # on-policy (PPO): nothing is replayed, so nothing to mix
 
     def set_replay_stage(self, stage: int) -> None:
-        if self.name == "sac":
-            self.model.replay_buffer.stage = stage
+        pass
 
     def act(self, obs: dict, explore: bool) -> np.ndarray:
         if not explore:
             return self.model.predict(flatten_obs(obs), deterministic=True)[0]
-        if self.name == "sac":
-            if self.steps < self.learning_starts:
-                return self.model.action_space.sample()
-            return self.model.predict(flatten_obs(obs), deterministic=False)[0]
+        return self._explore(obs)
+
+    @abstractmethod
+    def _explore(self, obs: dict) -> np.ndarray:
+        """An exploring action (training)."""
+
+    def _metrics(self) -> dict[str, float]:
+        """What SB3's train() logged, then cleared for the next update."""
+        metrics = {k: float(v) for k, v in self.model.logger.name_to_value.items()
+                   if isinstance(v, (int, float, np.floating))}
+        self.model.logger.dump()
+        return metrics
+
+    # Checkpoints: everything the continuation depends on, so that a resumed run takes the same
+    # actions and makes the same updates as the one that was stopped.
+    @abstractmethod
+    def _optimizers(self) -> dict:
+        """Name -> each optimizer the checkpoint keeps."""
+
+    @abstractmethod
+    def _own_state(self) -> dict:
+        """The subclass's part of the checkpoint: its replay or rollout."""
+
+    @abstractmethod
+    def _load_own_state(self, state: dict) -> None:
+        """Restores what ``_own_state`` returned."""
+
+    def state_dict(self) -> dict:
+        model = self.model
+        state = {"policy": model.policy.state_dict(),  # SAC: actor, critics, target critics; PPO: policy and value
+                 "optimizers": {k: o.state_dict() for k, o in self._optimizers().items()},
+                 "steps": self.steps,  # when SAC's random actions and updates start
+                 # train() reads the progress for its schedules (learning rate, PPO's clip range)
+                 "counters": {k: getattr(model, k) for k in COUNTERS},
+                 # SB3 samples batches and PPO's minibatch order with numpy's global RNG, actions with
+                 # torch's, and SAC's learning_starts actions with the action space's own
+                 "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state(),
+                         "action_space": model.action_space.np_random.bit_generator.state}}
+        if model.device.type == "cuda":  # Gaussian samples of tensors on the GPU come from its generator
+            state["rng"]["cuda"] = torch.cuda.get_rng_state(model.device)
+        return state | self._own_state()
+
+    def load_state_dict(self, state: dict) -> None:
+        model = self.model
+        model.policy.load_state_dict(state["policy"])  # in place: the optimizers keep their parameters
+        for name, optimizer in self._optimizers().items():
+            optimizer.load_state_dict(state["optimizers"][name])
+        self.steps = state["steps"]
+        for name, value in state["counters"].items():
+            setattr(model, name, value)
+        torch.set_rng_state(state["rng"]["torch"])
+        np.random.set_state(state["rng"]["numpy"])
+        model.action_space.np_random.bit_generator.state = state["rng"]["action_space"]
+        if "cuda" in state["rng"] and model.device.type == "cuda":
+            torch.cuda.set_rng_state(state["rng"]["cuda"], model.device)
+        self._load_own_state(state)
+
+
+class SACAgent(_SB3Agent):
+    """Uniform random actions for ``learning_starts`` steps, then SB3's SAC: ``gradient_steps``
+    updates per env step on batches from its replay (one buffer per curriculum stage if staged)."""
+
+    algorithm = SAC
+
+    def stage_replay(self, mix) -> None:
+        self.model.replay_buffer = StagedSB3Replay(self.model.replay_buffer, mix, self.model.seed or 0)
+
+    def set_replay_stage(self, stage: int) -> None:
+        self.model.replay_buffer.stage = stage
+
+    def _explore(self, obs: dict) -> np.ndarray:
+        if self.steps < self.model.learning_starts:
+            return self.model.action_space.sample()
+        return self.model.predict(flatten_obs(obs), deterministic=False)[0]
+
+    def observe(self, obs, action, reward, next_obs, terminated, truncated, info) -> None:
+        self.steps += 1
+        self.model.replay_buffer.add(flatten_obs(obs)[None], flatten_obs(next_obs)[None], np.asarray(action)[None],
+                                     np.array([reward]), np.array([terminated]), [{}])
+
+    def update(self) -> dict[str, float]:
+        if self.steps < self.model.learning_starts:
+            return {}
+        self.model.train(gradient_steps=self.model.gradient_steps, batch_size=self.model.batch_size)
+        return self._metrics()
+
+    def _optimizers(self) -> dict:
+        optimizers = {"actor": self.model.actor.optimizer, "critic": self.model.critic.optimizer}
+        if self.model.ent_coef_optimizer is not None:  # ent_coef: auto
+            optimizers["ent_coef"] = self.model.ent_coef_optimizer
+        return optimizers
+
+    def _own_state(self) -> dict:
+        replay = self.model.replay_buffer
+        return {"replay": replay.state_dict() if isinstance(replay, StagedSB3Replay) else _replay_state(replay),
+                "log_ent_coef": self.model.log_ent_coef}  # a tensor outside the policy; None for a fixed ent_coef
+
+    def _load_own_state(self, state: dict) -> None:
+        replay = self.model.replay_buffer
+        if isinstance(replay, StagedSB3Replay):
+            replay.load_state_dict(state["replay"])
+        else:
+            _load_replay(replay, state["replay"])
+        if state["log_ent_coef"] is not None:
+            with torch.no_grad():  # in place: the entropy optimizer holds this very tensor
+                self.model.log_ent_coef.copy_(state["log_ent_coef"])
+
+
+class PPOAgent(_SB3Agent):
+    """SB3's PPO on rollouts of ``n_steps`` collected by the platform loop, one update per rollout."""
+
+    algorithm = PPO
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._episode_start = True
+        self._pending = None  # value and log-prob of the last exploring action
+
+    def _explore(self, obs: dict) -> np.ndarray:
         self.model.policy.set_training_mode(False)
         with torch.no_grad():
             action, value, log_prob = self.model.policy(self._tensor(obs))
@@ -143,11 +250,6 @@ class SB3Agent:
 
     def observe(self, obs, action, reward, next_obs, terminated, truncated, info) -> None:
         self.steps += 1
-        if self.name == "sac":
-            self.model.replay_buffer.add(flatten_obs(obs)[None], flatten_obs(next_obs)[None],
-                                         np.asarray(action)[None], np.array([reward]),
-                                         np.array([terminated]), [{}])
-            return
         raw_action, value, log_prob = self._pending
         if truncated and not terminated:  # a time limit is not a terminal state: bootstrap
             with torch.no_grad():
@@ -163,78 +265,23 @@ class SB3Agent:
                                                  dones=np.array([terminated or truncated]))
 
     def update(self) -> dict[str, float]:
-        if self.name == "sac":
-            if self.steps < self.learning_starts:
-                return {}
-            self.model.train(gradient_steps=self.gradient_steps, batch_size=self.model.batch_size)
-        else:
-            if not self.model.rollout_buffer.full:
-                return {}
-            self.model.train()
-            self.model.rollout_buffer.reset()
-        metrics = {k: float(v) for k, v in self.model.logger.name_to_value.items()
-                   if isinstance(v, (int, float, np.floating))}
-        self.model.logger.dump()  # clears SB3's accumulated values
-        return metrics
+        if not self.model.rollout_buffer.full:
+            return {}
+        self.model.train()
+        self.model.rollout_buffer.reset()
+        return self._metrics()
 
-    # Checkpoints: everything the continuation depends on, so that a resumed run takes the same
-    # actions and makes the same updates as the one that was stopped.
     def _optimizers(self) -> dict:
-        if self.name == "ppo":
-            return {"policy": self.model.policy.optimizer}
-        optimizers = {"actor": self.model.actor.optimizer, "critic": self.model.critic.optimizer}
-        if self.model.ent_coef_optimizer is not None:  # ent_coef: auto
-            optimizers["ent_coef"] = self.model.ent_coef_optimizer
-        return optimizers
+        return {"policy": self.model.policy.optimizer}
 
-    def state_dict(self) -> dict:
-        model = self.model
-        state = {"policy": model.policy.state_dict(),  # SAC: actor, critics, target critics; PPO: policy and value
-                 "optimizers": {k: o.state_dict() for k, o in self._optimizers().items()},
-                 "steps": self.steps,  # when SAC's random actions and updates start
-                 # train() reads the progress for its schedules (learning rate, PPO's clip range)
-                 "counters": {k: getattr(model, k) for k in COUNTERS},
-                 # SB3 samples batches and PPO's minibatch order with numpy's global RNG, actions with
-                 # torch's, and SAC's learning_starts actions with the action space's own
-                 "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state(),
-                         "action_space": model.action_space.np_random.bit_generator.state}}
-        if model.device.type == "cuda":  # Gaussian samples of tensors on the GPU come from its generator
-            state["rng"]["cuda"] = torch.cuda.get_rng_state(model.device)
-        if self.name == "sac":
-            replay = model.replay_buffer
-            state["replay"] = replay.state_dict() if isinstance(replay, StagedSB3Replay) else _replay_state(replay)
-            state["log_ent_coef"] = model.log_ent_coef  # a tensor outside the policy; None for a fixed ent_coef
-        else:  # the rollout collected so far (n_steps rows); _pending is consumed within each step
-            rollout = model.rollout_buffer
-            state["rollout"] = {k: v for k, v in vars(rollout).items() if isinstance(v, np.ndarray)} | {
-                "pos": rollout.pos, "full": rollout.full, "generator_ready": rollout.generator_ready}
-            state["episode_start"] = self._episode_start
-        return state
+    def _own_state(self) -> dict:  # the rollout collected so far (n_steps rows); _pending is consumed within each step
+        rollout = self.model.rollout_buffer
+        return {"rollout": {k: v for k, v in vars(rollout).items() if isinstance(v, np.ndarray)} | {
+                    "pos": rollout.pos, "full": rollout.full, "generator_ready": rollout.generator_ready},
+                "episode_start": self._episode_start}
 
-    def load_state_dict(self, state: dict) -> None:
-        model = self.model
-        model.policy.load_state_dict(state["policy"])  # in place: the optimizers keep their parameters
-        for name, optimizer in self._optimizers().items():
-            optimizer.load_state_dict(state["optimizers"][name])
-        self.steps = state["steps"]
-        for name, value in state["counters"].items():
-            setattr(model, name, value)
-        torch.set_rng_state(state["rng"]["torch"])
-        np.random.set_state(state["rng"]["numpy"])
-        model.action_space.np_random.bit_generator.state = state["rng"]["action_space"]
-        if "cuda" in state["rng"] and model.device.type == "cuda":
-            torch.cuda.set_rng_state(state["rng"]["cuda"], model.device)
-        if self.name == "sac":
-            replay = model.replay_buffer
-            if isinstance(replay, StagedSB3Replay):
-                replay.load_state_dict(state["replay"])
-            else:
-                _load_replay(replay, state["replay"])
-            if state["log_ent_coef"] is not None:
-                with torch.no_grad():  # in place: the entropy optimizer holds this very tensor
-                    model.log_ent_coef.copy_(state["log_ent_coef"])
-        else:
-            rollout = model.rollout_buffer
-            for name, value in state["rollout"].items():
-                setattr(rollout, name, value.copy() if isinstance(value, np.ndarray) else value)
-            self._episode_start = state["episode_start"]
+    def _load_own_state(self, state: dict) -> None:
+        rollout = self.model.rollout_buffer
+        for name, value in state["rollout"].items():
+            setattr(rollout, name, value.copy() if isinstance(value, np.ndarray) else value)
+        self._episode_start = state["episode_start"]
