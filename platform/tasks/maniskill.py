@@ -90,10 +90,11 @@ class _ObservationInterface:
         # Each tier the task's objects hold, with its share of them; ``reset(options={"tier": t})``
         # draws from one. Evaluation reports success per tier and their share-weighted mean.
         task = self.env.unwrapped
-        self.tiers = task.tier_shares if isinstance(task, ComplexPegHoleEnv) else {}
-        self.haptics = HapticStream(self.env.unwrapped, env_cfg.haptics) if env_cfg.haptics.enabled else None
+        complex_task = isinstance(task, ComplexPegHoleEnv)  # ComplexPeg-Hole and its insertion variant
+        self.tiers = task.tier_shares if complex_task else {}
+        self.haptics = HapticStream(task, env_cfg.haptics) if env_cfg.haptics.enabled else None
         self.annotations_in_obs = bool(env_cfg.get("annotations_in_obs", False))
-        if self.annotations_in_obs and not hasattr(self.env.unwrapped, "annotations"):
+        if self.annotations_in_obs and not complex_task:
             raise ValueError(f"env.annotations_in_obs=true needs a ComplexPeg-Hole task, not {env_cfg.id}; "
                              "set env=complex_peg_hole or drop the option")
 

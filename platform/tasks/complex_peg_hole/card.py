@@ -79,8 +79,7 @@ def render_contact_sheet(table: pd.DataFrame, path: Path, per_tier: int) -> None
         base.box.set_pose(Pose.create_from_pq(p=torch_tensor(position), q=torch_tensor(_quat_from_matrix(rot))))
         depth = base.shapes[0].block_half_depth
         base.peg.set_pose(base.goal_pose * Pose.create_from_pq(p=torch_tensor([-(depth + 0.04), 0, 0])))
-        image = env.render()
-        image = image[0].cpu().numpy() if hasattr(image, "cpu") else np.asarray(image)[0]
+        image = env.render()[0].cpu().numpy()  # ManiSkill renders a batch of one, as a tensor
         ax.imshow(image)
         ax.set_title(f"#{row.object_id} {row.tier}: {row.peg_shape}"
                      + ("" if row.hole_shape == row.peg_shape else f" in {row.hole_shape}")
