@@ -113,12 +113,6 @@ class _SB3Agent(ABC):
     def attention(self, obs: dict) -> None:
         return None
 
-    def stage_replay(self, mix) -> None:
-        pass  # on-policy (PPO): nothing is replayed, so nothing to mix
-
-    def set_replay_stage(self, stage: int) -> None:
-        pass
-
     def act(self, obs: dict, explore: bool) -> np.ndarray:
         if not explore:
             return self.model.predict(flatten_obs(obs), deterministic=True)[0]
@@ -239,6 +233,12 @@ class PPOAgent(_SB3Agent):
         super().__init__(*args, **kwargs)
         self._episode_start = True
         self._pending = None  # value and log-prob of the last exploring action
+
+    def stage_replay(self, mix) -> None:
+        pass  # on-policy: nothing is replayed, so nothing to mix
+
+    def set_replay_stage(self, stage: int) -> None:
+        pass
 
     def _explore(self, obs: dict) -> np.ndarray:
         self.model.policy.set_training_mode(False)
