@@ -7,6 +7,7 @@ from agents.base import Agent
 from agents.params import PARAMS
 
 AGENTS = tuple(PARAMS)  # the methods, each with its hyperparameter schema
+PAPER_METHOD = "cgthwm"  # the paper's own: curriculum on by default (platform/curriculum.py), drawn on top in figures
 
 # method -> the module and class that implement it (imported on demand: torch and SB3 are slow to load)
 _CLASSES = {"cgthwm": "agents.cgthwm:CGTHWMAgent", "tdmpc2": "agents.tdmpc2:TDMPC2Agent",

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from agents import PAPER_METHOD
 from platform.tiers import TIERS as BUCKETS  # a bucket per clearance tier
 CURRICULUM_ENVS = {"ComplexPegHole-v1": ("geometry", "perturbation"), "ComplexPegInsertion-v1": ("geometry", "perturbation"),
                    "PegInsertionSide-v1": ("perturbation",)}
@@ -38,7 +39,7 @@ def curriculum_enabled(cfg) -> bool:
     peg tasks, off for the baselines and elsewhere."""
     enabled = cfg.curriculum.enabled
     if enabled is None:
-        return cfg.method.name == "cgthwm" and cfg.env.id in CURRICULUM_ENVS
+        return cfg.method.name == PAPER_METHOD and cfg.env.id in CURRICULUM_ENVS
     return bool(enabled)
 
 

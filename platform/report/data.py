@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from agents import PAPER_METHOD
 from platform.tiers import TIERS  # per-tier evaluation metrics: eval/<tier>/success_once
 from platform.report.style import LINESTYLES, METHODS, VARIANT_COLOURS
 
@@ -75,7 +76,7 @@ def make_rows(pairs: list[tuple[str, str]]) -> list[Row]:
             label = f"{style.label}, {_ablation_label(ablation)}"
         colour = style.colour if len(methods) > 1 else VARIANT_COLOURS[ablations.index(ablation) % len(VARIANT_COLOURS)]
         linestyle = LINESTYLES[own.index(ablation) % len(LINESTYLES)] if len(methods) > 1 else "-"
-        rows.append(Row(method, ablation, label, colour, linestyle, on_top=(method == "cgthwm" and ablation == "none")))
+        rows.append(Row(method, ablation, label, colour, linestyle, on_top=(method == PAPER_METHOD and ablation == "none")))
     return rows
 
 
