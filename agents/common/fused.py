@@ -28,7 +28,7 @@ import torch
 SOURCE = Path(__file__).with_name("fused.c")
 FLAGS = ["-O3", "-march=native", "-fno-math-errno", "-fopenmp", "-shared", "-fPIC"]
 # gcc tunes its Intel AVX-512 targets for 256-bit vectors; MKL's products already run 512-bit ones, so
-# the kernels lose no clock speed to them: 0.72-0.84x the time of the 256-bit build on an Ice Lake Xeon.
+# the kernels lose no clock speed to them: 0.72-0.96x the 256-bit build's time on an Ice Lake Xeon.
 if os.uname().machine == "x86_64":
     FLAGS.append("-mprefer-vector-width=512")
 
