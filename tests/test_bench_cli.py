@@ -1,5 +1,5 @@
 """The speed benchmark: a bad flag value stops it with one error line before anything is timed, and
-its kernel timer leaves what it times as it is."""
+its timers of the kernels and of the products leave what they time as it is."""
 import ast
 import inspect
 import subprocess
@@ -10,6 +10,7 @@ import torch
 
 from agents.common import fused
 from platform.bench.kernel_floor import kernel_seconds
+from platform.bench.matmul_floor import product_seconds
 from platform.bench.tdmpc2 import _work
 from tests.helpers import ROOT
 
@@ -23,9 +24,15 @@ def test_a_bad_count_stops_the_bench_before_it_builds_an_agent(flag, value):
     assert done.stderr.splitlines()[-1].endswith(f"argument {flag}: must be at least 1, got {value}")
 
 
-def test_timing_the_kernels_hot_leaves_plans_and_updates_as_they_are():
-    """The bench's `(floor + our C kernels)` line runs every kernel call twice: the second run must
-    not reach the results (a kernel that writes over its input is repeated on a copy)."""
+TIMERS = {"kernels hot": kernel_seconds, "kernels in place": lambda fn: kernel_seconds(fn, hot=False),
+          "products in place": product_seconds}
+
+
+@pytest.mark.parametrize("timer", TIMERS)
+def test_timing_kernels_or_products_leaves_plans_and_updates_as_they_are(timer):
+    """The bench's last lines time a plan's and an update's kernels and products inside them. Timing
+    the kernels hot runs every kernel call twice: the second run must not reach the results (a kernel
+    that writes over its input is repeated on a copy); the products are timed inside a dispatch mode."""
     callers = {node.name for node in ast.walk(ast.parse(inspect.getsource(fused)))
                if isinstance(node, ast.FunctionDef) and "library()." in ast.unparse(node)}
     assert callers == set(fused.KERNEL_CALLS), "every function calling the C library must be timed"
@@ -39,7 +46,7 @@ def test_timing_the_kernels_hot_leaves_plans_and_updates_as_they_are():
             def step(name=name):
                 out.append(work[name]())
             if timed:
-                seconds.append(kernel_seconds(step))
+                seconds.append(TIMERS[timer](step))
             else:
                 step()
         runs.append((out, [p.detach().clone() for p in agent.model.parameters()], seconds))

@@ -20,8 +20,10 @@ and each ``/ floor`` line is the median of those pairs' ratios, so the machine's
 cancels out. The official harness does the same with the official code's own products, so each run
 also prints the official code's time over them and what it implies: the ratio to our floor that 2x
 over official asks.
-A last line gives (floor + our C kernels) / floor, the kernels each timed hot (``kernel_floor.py``):
-how close to the floor ours could come if every other operator and all of Python cost nothing.
+The last lines split ours where it runs: its products (``matmul_floor.product_seconds``), then its
+products and C kernels (``kernel_floor.py``) over the floor, which is how close to the floor ours
+could come if every other operator and all of Python cost nothing; then the same with the floor's
+products and the kernels each timed hot.
 """
 from __future__ import annotations
 
@@ -81,13 +83,25 @@ def floors(work: dict) -> dict:
     return out
 
 
-def kernel_shares(work: dict, floor: dict, repeats: int) -> dict[str, float]:
-    """Per piece of work (CPU): its C kernels' time (``kernel_floor``: each call repeated hot) over its
-    floor's, the median of pairs taken one after the other (drift cancels as in ``measure``)."""
+def shares(work: dict, floor: dict, repeats: int) -> dict[str, dict[str, float]]:
+    """Per piece of work (CPU), over its floor's time: its products timed where they run
+    (``products``), its C kernels timed where they run (``kernels``) and each repeated hot
+    (``kernels_hot``, ``kernel_floor``). Each the median of ``repeats`` pairs of a call and the floor
+    replayed just after it (drift cancels as in ``measure``); ``in_place``: the median of the sums."""
     from platform.bench.kernel_floor import kernel_seconds
+    from platform.bench.matmul_floor import product_seconds
 
-    return {name: statistics.median(kernel_seconds(fn) / _seconds(floor[name][0], "cpu") for _ in range(repeats))
-            for name, fn in work.items()}
+    timers = {"products": product_seconds, "kernels": lambda fn: kernel_seconds(fn, hot=False),
+              "kernels_hot": kernel_seconds}
+    out = {}
+    for name, fn in work.items():
+        ratios = {key: [] for key in timers}
+        for _ in range(repeats):
+            for key, timer in timers.items():
+                ratios[key].append(timer(fn) / _seconds(floor[name][0], "cpu"))
+        out[name] = {key: statistics.median(values) for key, values in ratios.items()}
+        out[name]["in_place"] = statistics.median(p + k for p, k in zip(ratios["products"], ratios["kernels"]))
+    return out
 
 
 def measure(agent, work: dict, repeats: int, device: str, floor: dict | None, warmup: int = 2) -> dict[str, float]:
@@ -128,7 +142,7 @@ def measure_official(source: str, python: str, model_size: int, threads: int) ->
 def table(model_size: int, args) -> None:
     agent, work = _work(model_size, args.device)
     floor = floors(work) if args.device == "cpu" else None
-    shares = kernel_shares(work, floor, args.repeats) if floor else None
+    split = shares(work, floor, args.repeats) if floor else None
     compiled = _work(model_size, args.device, compile_=True) if args.compile else None
     compile_s = measure(*compiled, 1, args.device, None, warmup=4) if compiled else None  # compiles
 
@@ -177,8 +191,13 @@ def table(model_size: int, args) -> None:
         for name, row in rows:
             if "plan_ratio" in row:  # medians of the paired ratios
                 print(f"{name} / floor: plan {row['plan_ratio']:.2f}x, update {row['update_ratio']:.2f}x")
-        print(f"(floor + our C kernels) / floor: plan {1 + shares['plan']:.2f}x, update {1 + shares['update']:.2f}x "
-              f"(ours / floor if every other operator and all of Python cost nothing; the kernels each timed hot)")
+        print(f"our products where they run / floor: plan {split['plan']['products']:.2f}x, "
+              f"update {split['update']['products']:.2f}x")
+        print(f"(our products + our C kernels, where they run) / floor: plan {split['plan']['in_place']:.2f}x, "
+              f"update {split['update']['in_place']:.2f}x (ours / floor if every other operator and all of Python "
+              f"cost nothing; the kernels' Python wrappers included)")
+        print(f"(floor + our C kernels) / floor: plan {1 + split['plan']['kernels_hot']:.2f}x, "
+              f"update {1 + split['update']['kernels_hot']:.2f}x (the same, the kernels each timed hot)")
 
 
 def count(text: str) -> int:
