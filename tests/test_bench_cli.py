@@ -9,9 +9,7 @@ import pytest
 import torch
 
 from agents.common import fused
-from platform.bench.kernel_floor import kernel_seconds
-from platform.bench.matmul_floor import product_seconds
-from platform.bench.tdmpc2 import _work
+from platform.bench.tdmpc2 import TIMERS, _work
 from tests.helpers import ROOT
 
 
@@ -22,10 +20,6 @@ def test_a_bad_count_stops_the_bench_before_it_builds_an_agent(flag, value):
     assert done.returncode == 2
     assert done.stdout == ""  # nothing measured: its first line (torch, threads) is never printed
     assert done.stderr.splitlines()[-1].endswith(f"argument {flag}: must be at least 1, got {value}")
-
-
-TIMERS = {"kernels hot": kernel_seconds, "kernels in place": lambda fn: kernel_seconds(fn, hot=False),
-          "products in place": product_seconds}
 
 
 @pytest.mark.parametrize("timer", TIMERS)

@@ -28,6 +28,7 @@ products and the kernels each timed hot.
 from __future__ import annotations
 
 import argparse
+import functools
 import os
 import statistics
 import subprocess
@@ -38,7 +39,13 @@ import numpy as np
 import torch
 from omegaconf import OmegaConf
 
+from platform.bench.kernel_floor import kernel_seconds
+from platform.bench.matmul_floor import flops, product_seconds, record, replayer
+
 OBS_DIM, ACTION_DIM, EPISODE = 43, 7, 100
+# the bench's timers of ours where it runs (``shares``): each one call of a piece of work -> seconds
+TIMERS = {"products": product_seconds, "kernels": functools.partial(kernel_seconds, hot=False),
+          "kernels_hot": kernel_seconds}
 
 
 def _agent(model_size: int, device: str, compile_: bool):
@@ -73,8 +80,6 @@ def _work(model_size: int, device: str, compile_: bool = False):
 
 def floors(work: dict) -> dict:
     """Per piece of work (CPU): (a callable running only its matrix products, their GFLOP)."""
-    from platform.bench.matmul_floor import flops, record, replayer
-
     out = {}
     for name, fn in work.items():
         fn()  # as timed: warm
@@ -88,16 +93,11 @@ def shares(work: dict, floor: dict, repeats: int) -> dict[str, dict[str, float]]
     (``products``), its C kernels timed where they run (``kernels``) and each repeated hot
     (``kernels_hot``, ``kernel_floor``). Each the median of ``repeats`` pairs of a call and the floor
     replayed just after it (drift cancels as in ``measure``); ``in_place``: the median of the sums."""
-    from platform.bench.kernel_floor import kernel_seconds
-    from platform.bench.matmul_floor import product_seconds
-
-    timers = {"products": product_seconds, "kernels": lambda fn: kernel_seconds(fn, hot=False),
-              "kernels_hot": kernel_seconds}
     out = {}
     for name, fn in work.items():
-        ratios = {key: [] for key in timers}
+        ratios = {key: [] for key in TIMERS}
         for _ in range(repeats):
-            for key, timer in timers.items():
+            for key, timer in TIMERS.items():
                 ratios[key].append(timer(fn) / _seconds(floor[name][0], "cpu"))
         out[name] = {key: statistics.median(values) for key, values in ratios.items()}
         out[name]["in_place"] = statistics.median(p + k for p, k in zip(ratios["products"], ratios["kernels"]))
