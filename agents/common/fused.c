@@ -57,18 +57,49 @@ static inline void load_row(const float *x, const float *l, const float *keep, f
     }
 }
 
-/* A row's sum of (v - shift) or of its square, as four sums over its quarters, each one vector wide:
- * a single running sum would wait on every add's latency (~3x slower on a row in L1). */
+/* 16 floats, one AVX-512 register (two AVX2 ones): explicit vectors, so that their lanes are added as
+ * a tree. An `omp simd` reduction adds its 16 lanes one after another, a chain of ~64 cycles a sum. */
+typedef float lanes __attribute__((vector_size(64)));
+
+static inline lanes load_lanes(const float *p) {
+    lanes a;
+    memcpy(&a, p, sizeof a);
+    return a;
+}
+
+/* Halves added to halves, a tree of 4 adds, not a chain of 15: the halves are vector types too, so
+ * that gcc and clang keep them in registers. */
+typedef float half_lanes __attribute__((vector_size(32)));
+typedef float quarter_lanes __attribute__((vector_size(16)));
+
+static inline float lanes_sum(lanes a) {
+    half_lanes low, high;
+    memcpy(&low, &a, sizeof low);
+    memcpy(&high, (const char *)&a + sizeof low, sizeof high);
+    low += high;
+    quarter_lanes l, h;
+    memcpy(&l, &low, sizeof l);
+    memcpy(&h, (const char *)&low + sizeof l, sizeof h);
+    l += h;
+    return (l[0] + l[2]) + (l[1] + l[3]);
+}
+
+/* A row's sum of (v - shift) or of its square: four vectors a step, so that no add waits on the last. */
 static inline float row_sum(const float *v, int dim, float shift, int square) {
-    int q = dim / 4;
-    float s0 = 0.0f, s1 = 0.0f, s2 = 0.0f, s3 = 0.0f;
-#pragma omp simd reduction(+ : s0, s1, s2, s3)
-    for (int j = 0; j < q; j++) {
-        float a = v[j] - shift, b = v[j + q] - shift, c = v[j + 2 * q] - shift, d = v[j + 3 * q] - shift;
-        s0 += square ? a * a : a, s1 += square ? b * b : b, s2 += square ? c * c : c, s3 += square ? d * d : d;
+    lanes s[4] = {{0}};
+    int j = 0;
+    for (; j + 64 <= dim; j += 64)
+        for (int k = 0; k < 4; k++) {
+            lanes d = load_lanes(v + j + 16 * k) - shift;
+            s[k] += square ? d * d : d;
+        }
+    for (; j + 16 <= dim; j += 16) {
+        lanes d = load_lanes(v + j) - shift;
+        s[0] += square ? d * d : d;
     }
-    for (int j = 4 * q; j < dim; j++) s0 += square ? (v[j] - shift) * (v[j] - shift) : v[j] - shift;
-    return (s0 + s1) + (s2 + s3);
+    float total = lanes_sum((s[0] + s[1]) + (s[2] + s[3]));
+    for (; j < dim; j++) total += square ? (v[j] - shift) * (v[j] - shift) : v[j] - shift;
+    return total;
 }
 
 static inline void row_moments(const float *v, int dim, float *mean, float *rstd) {
