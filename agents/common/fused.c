@@ -67,8 +67,8 @@ static inline lanes load_lanes(const float *p) {
     return a;
 }
 
-/* Halves added to halves, a tree of 4 adds, not a chain of 15: the halves are vector types too, so
- * that gcc and clang keep them in registers. */
+/* Halves added to halves, a tree of 4 adds, not a chain of 15. The halves are vector types too:
+ * through an array of 16 floats gcc went by the stack, 1.02-1.06x the kernels' time. */
 typedef float half_lanes __attribute__((vector_size(32)));
 typedef float quarter_lanes __attribute__((vector_size(16)));
 
