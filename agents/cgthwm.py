@@ -10,7 +10,8 @@ resting loads are both resolved) with a learned position, then pools the frames 
 query (single-head attention). With k <= 10 frames this is cheaper than a transformer, and its
 weights are a distribution over frames that shows which moments of contact the model attends to.
 phi gates the haptic feature by the state (a contact matters differently by where the peg is).
-Without a haptics key (``ablation=haptic``) the agent is exactly TD-MPC2 on s_prop.
+The haptic ablation (``ablation=haptic``) keeps this network and feeds it an all-zero window;
+without a haptics key (``ablation=haptic_removed``) the agent is exactly TD-MPC2 on s_prop.
 """
 from __future__ import annotations
 
@@ -22,6 +23,7 @@ import torch.nn as nn
 
 from agents.common.math import symlog
 from agents.common.nets import LayerNorm, Linear, Mish, SimNorm, mlp
+from agents.common.obs import obs_shapes
 from agents.tdmpc2 import TDMPC2Agent, resolved_params
 
 WRENCH = 6
@@ -46,21 +48,30 @@ class TemporalHapticEncoder(nn.Module):
 
 
 class FusedEncoder(nn.Module):
-    """The flat observation (haptics window, then state: sorted keys) -> z = phi(h(s), g(f))."""
+    """The flat observation (its keys flattened in sorted order, agents/common/obs.py) -> z =
+    phi(h(s), g(f)): the ``haptics`` window feeds g, every other key (the state, and ComplexPeg-Hole's
+    annotations where they are observed) feeds h."""
 
-    def __init__(self, state_dim: int, window: int, cfg: dict):
+    def __init__(self, shapes: dict[str, tuple], cfg: dict):
         super().__init__()
-        self.window, hidden = window, cfg["enc_dim"]
+        offset = 0
+        for key, shape in shapes.items():  # sorted keys, as flatten_batch lays them out
+            if key == "haptics":
+                self.haptic_start = offset
+            offset += int(np.prod(shape))
+        self.window, hidden = int(shapes["haptics"][0]), cfg["enc_dim"]
+        self.haptic_end = self.haptic_start + self.window * WRENCH
+        state_dim = offset - self.window * WRENCH
         self.state = mlp(state_dim, [hidden] * (cfg["num_enc_layers"] - 1), hidden, out_act=Mish())   # h
-        self.haptic = TemporalHapticEncoder(window, cfg["haptic_dim"])                               # g
+        self.haptic = TemporalHapticEncoder(self.window, cfg["haptic_dim"])                             # g
         self.gate = Linear(hidden + cfg["haptic_dim"], cfg["haptic_dim"])                           # phi
         self.fuse = mlp(hidden + cfg["haptic_dim"], [], cfg["latent_dim"], out_act=SimNorm(cfg["simnorm_dim"]))
         self.last_attention: torch.Tensor | None = None                    # for the diagnostics
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        split = self.window * WRENCH
-        window = obs[..., :split].reshape(*obs.shape[:-1], self.window, WRENCH)
-        x = self.state(obs[..., split:])
+        window = obs[..., self.haptic_start:self.haptic_end].reshape(*obs.shape[:-1], self.window, WRENCH)
+        rest = obs[..., self.haptic_end:]
+        x = self.state(torch.cat([obs[..., :self.haptic_start], rest], dim=-1) if self.haptic_start else rest)
         u, self.last_attention = self.haptic(window)
         gated = torch.sigmoid(self.gate(torch.cat([x, u], dim=-1))) * u
         return self.fuse(torch.cat([x, gated], dim=-1))
@@ -70,10 +81,9 @@ class CGTHWMAgent(TDMPC2Agent):
     def __init__(self, obs_space, action_space, params: dict, seed: int, device: str = "cpu"):
         cfg = resolved_params(params)
         encoder = None
-        if "haptics" in obs_space.spaces:  # otherwise: the haptic ablation, TD-MPC2's own encoder
-            window = int(obs_space["haptics"].shape[0])
+        if "haptics" in obs_space.spaces:  # otherwise (ablation=haptic_removed): TD-MPC2's own encoder
             torch.manual_seed(seed)
-            encoder = FusedEncoder(int(np.prod(obs_space["state"].shape)), window, cfg)
+            encoder = FusedEncoder(obs_shapes(obs_space), cfg)
         super().__init__(obs_space, action_space, cfg, seed, device, encoder=encoder)
 
     @property

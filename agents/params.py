@@ -163,6 +163,7 @@ class SAC(Params):
     ent_coef: Annotated[str, Field(pattern=r"^auto(_\d+(\.\d*)?(e-?\d+)?)?$")] | Positive  # auto, auto_0.1, 0.2
     gradient_steps: PositiveInt
     net_arch: Hidden
+    normalize_obs: bool
 
 
 class PPO(Params):
@@ -178,6 +179,7 @@ class PPO(Params):
     vf_coef: NonNegative
     max_grad_norm: Positive
     net_arch: Hidden
+    normalize_obs: bool
 
     @model_validator(mode="after")
     def _consistent(self):

@@ -13,6 +13,7 @@ import torch
 from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.logger import Logger
+from stable_baselines3.common.running_mean_std import RunningMeanStd
 from stable_baselines3.common.type_aliases import ReplayBufferSamples
 
 from agents.common.buffer import mixture_counts
@@ -82,6 +83,49 @@ class StagedSB3Replay:
 COUNTERS = ("num_timesteps", "_n_updates", "_current_progress_remaining")  # SB3's, kept by checkpoints
 
 
+class ObservationNormalizer:
+    """VecNormalize's observation half, for a loop that is not a VecEnv: a running mean and variance
+    of the training observations, (x - mean) / std clipped to +-CLIP. SB3's buffers call
+    ``normalize_obs`` when sampling (as they would on a VecNormalize), so the replay keeps raw rows."""
+
+    CLIP, EPSILON = 10.0, 1e-8  # VecNormalize's defaults
+
+    def __init__(self, dim: int):
+        self.stats = RunningMeanStd(shape=(dim,))
+
+    def update(self, flat: np.ndarray) -> None:
+        self.stats.update(flat.reshape(1, -1))
+
+    def normalize_obs(self, flat: np.ndarray) -> np.ndarray:
+        scaled = (flat - self.stats.mean) / np.sqrt(self.stats.var + self.EPSILON)
+        return np.clip(scaled, -self.CLIP, self.CLIP).astype(np.float32)
+
+    def normalize_reward(self, reward: np.ndarray) -> np.ndarray:
+        return reward
+
+    def state_dict(self) -> dict:
+        return {"mean": self.stats.mean, "var": self.stats.var, "count": self.stats.count}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.stats.mean, self.stats.var, self.stats.count = state["mean"].copy(), state["var"].copy(), state["count"]
+
+
+class _Identity:
+    """No normalization (``normalize_obs: false``), with the normalizer's surface."""
+
+    def update(self, flat: np.ndarray) -> None:
+        pass
+
+    def normalize_obs(self, flat: np.ndarray) -> np.ndarray:
+        return flat
+
+    def state_dict(self) -> dict:
+        return {}
+
+    def load_state_dict(self, state: dict) -> None:
+        pass
+
+
 class _SB3Agent(ABC):
     """What SAC and PPO share: SB3's model on the flattened observation, evaluation actions, and the
     checkpoint's common part. Each subclass names its SB3 ``algorithm`` and implements exploring,
@@ -94,14 +138,19 @@ class _SB3Agent(ABC):
                  params: dict, seed: int, device: str = "cpu"):
         params = {k: v for k, v in params.items() if k != "name"}
         net_arch = list(params.pop("net_arch"))
+        self.normalizer = ObservationNormalizer(flat_dim(obs_space)) if params.pop("normalize_obs") else _Identity()
         flat_space = gym.spaces.Box(-np.inf, np.inf, (flat_dim(obs_space),), np.float32)
         self.model = self.algorithm("MlpPolicy", _Spaces(flat_space, action_space),
                                     policy_kwargs={"net_arch": net_arch}, seed=seed, device=device, **params)
         self.model.set_logger(Logger(folder=None, output_formats=[]))
         self.steps = 0
 
+    def _normalized(self, obs: dict) -> np.ndarray:
+        """The flat observation as the networks see it."""
+        return self.normalizer.normalize_obs(flatten_obs(obs))
+
     def _tensor(self, obs: dict) -> torch.Tensor:
-        return torch.as_tensor(flatten_obs(obs)[None], device=self.model.device)
+        return torch.as_tensor(self._normalized(obs)[None], device=self.model.device)
 
     def reset(self, explore: bool) -> None:
         pass  # SAC and PPO keep no per-episode state
@@ -115,7 +164,7 @@ class _SB3Agent(ABC):
 
     def act(self, obs: dict, explore: bool) -> np.ndarray:
         if not explore:
-            return self.model.predict(flatten_obs(obs), deterministic=True)[0]
+            return self.model.predict(self._normalized(obs), deterministic=True)[0]
         return self._explore(obs)
 
     @abstractmethod
@@ -153,7 +202,8 @@ class _SB3Agent(ABC):
                  # SB3 samples batches and PPO's minibatch order with numpy's global RNG, actions with
                  # torch's, and SAC's learning_starts actions with the action space's own
                  "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state(),
-                         "action_space": model.action_space.np_random.bit_generator.state}}
+                         "action_space": model.action_space.np_random.bit_generator.state},
+                 "normalizer": self.normalizer.state_dict()}
         if model.device.type == "cuda":  # Gaussian samples of tensors on the GPU come from its generator
             state["rng"]["cuda"] = torch.cuda.get_rng_state(model.device)
         return state | self._own_state()
@@ -171,6 +221,7 @@ class _SB3Agent(ABC):
         model.action_space.np_random.bit_generator.state = state["rng"]["action_space"]
         if "cuda" in state["rng"] and model.device.type == "cuda":
             torch.cuda.set_rng_state(state["rng"]["cuda"], model.device)
+        self.normalizer.load_state_dict(state["normalizer"])
         self._load_own_state(state)
 
 
@@ -189,16 +240,20 @@ class SACAgent(_SB3Agent):
     def _explore(self, obs: dict) -> np.ndarray:
         if self.steps < self.model.learning_starts:
             return self.model.action_space.sample()
-        return self.model.predict(flatten_obs(obs), deterministic=False)[0]
+        return self.model.predict(self._normalized(obs), deterministic=False)[0]
 
     def observe(self, obs, action, reward, next_obs, terminated, truncated, info) -> None:
         self.steps += 1
-        self.model.replay_buffer.add(flatten_obs(obs)[None], flatten_obs(next_obs)[None], np.asarray(action)[None],
+        flat = flatten_obs(obs)
+        self.normalizer.update(flat)
+        # raw rows: SB3's sampling normalizes them with the statistics of the moment, as on a VecNormalize
+        self.model.replay_buffer.add(flat[None], flatten_obs(next_obs)[None], np.asarray(action)[None],
                                      np.array([reward]), np.array([terminated]), [{}])
 
     def update(self) -> dict[str, float]:
         if self.steps < self.model.learning_starts:
             return {}
+        self.model._vec_normalize_env = None if isinstance(self.normalizer, _Identity) else self.normalizer
         self.model.train(gradient_steps=self.model.gradient_steps, batch_size=self.model.batch_size)
         return self._metrics()
 
@@ -251,11 +306,12 @@ class PPOAgent(_SB3Agent):
     def observe(self, obs, action, reward, next_obs, terminated, truncated, info) -> None:
         self.steps += 1
         raw_action, value, log_prob = self._pending
+        self.normalizer.update(flatten_obs(obs))  # the rollout keeps what the policy saw: normalized rows
         if truncated and not terminated:  # a time limit is not a terminal state: bootstrap
             with torch.no_grad():
                 reward += self.model.gamma * self.model.policy.predict_values(self._tensor(next_obs)).item()
         buffer = self.model.rollout_buffer
-        buffer.add(flatten_obs(obs)[None], raw_action[None], np.array([reward]),
+        buffer.add(self._normalized(obs)[None], raw_action[None], np.array([reward]),
                    np.array([self._episode_start]), value, log_prob)
         self._episode_start = terminated or truncated
         if buffer.full:

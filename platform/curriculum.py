@@ -9,13 +9,14 @@ fractions of PegInsertionSide-v1's randomization ranges). Bucket b pairs tier b 
   of the stage) the mean reaches eta_s and at least M of the K reach eta_s.
 - Weight smoothing (eq. 7): after a promotion the bucket weights move linearly from the old
   stage's to the new stage's over ``smoothing_steps``.
-- Configurations: a configuration is (bucket, reset seed), the same object and poses again. Each
-  bucket has a fixed set of ``configurations_per_bucket`` of them, drawn once per run, so that a
-  configuration recurs and its success can be measured over tries (fresh 2^31 seeds never recur).
-- Hard-case pool: a configuration is tracked from its first failure; it is hard, and in the pool,
-  once its success over its last ``pool.attempts`` tries is below ``pool.threshold``, and it leaves
-  when that rises to the threshold. With probability ``pool.probability`` an episode replays a
-  hard configuration instead of drawing one; configurations not yet hard are never replayed.
+- Configurations: a configuration is (bucket, reset seed), the same object and poses again. An
+  episode draws a fresh one (a new 2^31 seed, as diverse as a run without the curriculum) or, with
+  probability ``recurring_share``, one of its bucket's fixed set of ``configurations_per_bucket``
+  (drawn once per run), so that configurations recur and their success can be measured over tries.
+- Hard-case pool: a recurring configuration is tracked from its first failure; it is hard, and in
+  the pool, once its success over its last ``pool.attempts`` tries is below ``pool.threshold``, and
+  it leaves when that rises to the threshold. With probability ``pool.probability`` an episode
+  replays a hard configuration instead of drawing one; configurations not yet hard are not replayed.
 - Mixed replay (eq. 6) is the agents' side: ``replay_mix`` says how much of each batch comes
   from the current, previous and earliest stage's buffer.
 
@@ -48,6 +49,7 @@ class Task:
     bucket: int        # 0 easy, 1 medium, 2 hard
     seed: int          # the reset seed: with the bucket it fixes the object and the initial poses
     replay: bool       # drawn from the hard-case pool
+    recurring: bool    # one of the bucket's fixed configurations (a pool replay is one too)
 
 
 class HardCasePool:
@@ -109,6 +111,8 @@ class Curriculum:
             raise ValueError(f"curriculum.m_of_k must be between 1 and window ({cfg.window})")
         if cfg.configurations_per_bucket < 1:
             raise ValueError("curriculum.configurations_per_bucket must be at least 1")
+        if not 0 <= cfg.recurring_share <= 1:
+            raise ValueError("curriculum.recurring_share must be a fraction in [0, 1]")
         self.rng = np.random.default_rng(seed)
         self.configurations = np.random.default_rng((seed, len(BUCKETS))).integers(
             2**31, size=(len(BUCKETS), cfg.configurations_per_bucket))
@@ -134,10 +138,12 @@ class Curriculum:
     def next_task(self, step: int) -> Task:
         replay = self.pool.draw(self.rng, self.stage)
         if replay is not None:
-            return Task(replay[0], replay[1], True)
+            return Task(replay[0], replay[1], True, True)
         bucket = int(self.rng.choice(len(BUCKETS), p=self.weights(step)))
-        seed = self.configurations[bucket, self.rng.integers(self.configurations.shape[1])]
-        return Task(bucket, int(seed), False)
+        if self.rng.random() < self.cfg.recurring_share:
+            return Task(bucket, int(self.configurations[bucket, self.rng.integers(self.configurations.shape[1])]),
+                        False, True)
+        return Task(bucket, int(self.rng.integers(2**31)), False, False)
 
     def replay_mix(self) -> tuple[float, float, float]:
         """(alpha_current, alpha_prev, alpha_early) of eq. 6 in the current stage."""
@@ -145,7 +151,8 @@ class Curriculum:
 
     def record(self, task: Task, success: bool, step: int) -> dict[str, float]:
         """One finished training episode; returns the curriculum's metrics for the logs."""
-        self.pool.record((task.bucket, task.seed), success)
+        if task.recurring:  # a fresh configuration never comes back: nothing to track
+            self.pool.record((task.bucket, task.seed), success)
         metrics = {}
         if not task.replay:  # pool replays are hard by selection: they would bias the stage's success
             self.bucket_outcomes[task.bucket].append(float(success))

@@ -27,6 +27,7 @@ from agents.common.demos import DemoError, read_meta
 # env id -> its scripted expert: a class built on the env, with reset() and act() -> action
 EXPERTS = {"PegInsertionSide-v1": "platform.tasks.expert:PegExpert",
            "ComplexPegHole-v1": "platform.tasks.expert:PegExpert",
+           "ComplexPegInsertion-v1": "platform.tasks.complex_peg_hole.insertion_expert:InsertionExpert",
            "PushCube-v1": "platform.tasks.push_cube:PushCubeExpert",
            "PointMass-v0": "platform.tasks.point_mass:PointMassExpert",
            "PointMassHaptic-v0": "platform.tasks.point_mass:PointMassExpert"}
@@ -59,6 +60,10 @@ def check(cfg) -> None:
         if recorded.get(key) != cfg.env.get(key):
             raise DemoError(f"{path} was recorded with env.{key}={recorded.get(key)}, this job has "
                             f"env.{key}={cfg.env.get(key)}; {fix}")
+    zeroed = bool((cfg.env.get("haptics") or {}).get("zeroed"))
+    if bool(recorded.get("config", {}).get("haptics", {}).get("zeroed")) != zeroed:
+        raise DemoError(f"{path} was recorded with env.haptics.zeroed={not zeroed}, this job has "
+                        f"env.haptics.zeroed={zeroed}; {fix}")
     shapes = meta.get("observation_shapes", {})
     for key, shape in expected_shapes(cfg.env).items():
         if key not in shapes or (shape is not None and list(shapes[key]) != shape):

@@ -22,10 +22,11 @@ def seed_everything(seed: int) -> None:
     torch.manual_seed(seed)
 
 
-def _episodes(agent, env, n_episodes: int, first_seed: int, options: dict | None, trace: list | None,
-              stop, video=None) -> dict[str, float] | None:
-    """Means over ``n_episodes`` evaluation episodes reset with seeds first_seed + i and ``options``;
-    ``video`` (an EpisodeVideo) gets the first episode's frames."""
+def episodes(agent, env, n_episodes: int, first_seed: int, options: dict | None = None, trace: list | None = None,
+             stop=None, video=None) -> dict[str, np.ndarray] | None:
+    """Each of ``n_episodes`` evaluation episodes reset with seeds first_seed + i and ``options``: its
+    success_once, success_at_end, return and episode_len; ``video`` (an EpisodeVideo) gets the first
+    episode's frames."""
     returns, lengths, success_once, success_at_end = [], [], [], []
     for i in range(n_episodes):
         if stop is not None and stop.signum is not None:
@@ -52,8 +53,8 @@ def _episodes(agent, env, n_episodes: int, first_seed: int, options: dict | None
         lengths.append(length)
         success_once.append(float(ever))
         success_at_end.append(float(info["success"]))
-    return {"success_once": np.mean(success_once), "success_at_end": np.mean(success_at_end),
-            "return": np.mean(returns), "episode_len": np.mean(lengths)}
+    return {"success_once": np.array(success_once), "success_at_end": np.array(success_at_end),
+            "return": np.array(returns), "episode_len": np.array(lengths)}
 
 
 def evaluate(agent, env, n_episodes: int, first_seed: int, trace: list | None = None,
@@ -69,18 +70,18 @@ def evaluate(agent, env, n_episodes: int, first_seed: int, trace: list | None = 
     None returned (it is redone on resume). ``video``: an EpisodeVideo for the first episode (of the
     first tier) to be filmed in; the env must render rgb_array frames."""
     if not env.tiers:
-        metrics = _episodes(agent, env, n_episodes, first_seed, None, trace, stop, video)
-        return None if metrics is None else {f"eval/{k}": v for k, v in metrics.items()}
+        metrics = episodes(agent, env, n_episodes, first_seed, None, trace, stop, video)
+        return None if metrics is None else {f"eval/{k}": float(v.mean()) for k, v in metrics.items()}
     results, overall = {}, {}
     for tier, share in env.tiers.items():
         first = not results
-        metrics = _episodes(agent, env, n_episodes, first_seed, {"tier": tier}, trace if first else None, stop,
-                            video if first else None)
+        metrics = episodes(agent, env, n_episodes, first_seed, {"tier": tier}, trace if first else None, stop,
+                           video if first else None)
         if metrics is None:
             return None
-        for key, value in metrics.items():
-            results[f"eval/{tier}/{key}"] = value
-            overall[key] = overall.get(key, 0.0) + share * value
+        for key, values in metrics.items():
+            results[f"eval/{tier}/{key}"] = float(values.mean())
+            overall[key] = overall.get(key, 0.0) + share * float(values.mean())
     return results | {f"eval/{key}": value for key, value in overall.items()}
 
 
@@ -104,6 +105,7 @@ def train(cfg: DictConfig, run, stop, prune=None) -> float:
     from platform.curriculum import Curriculum, curriculum_enabled, reset_options
     from platform.launch import Stopped
     from platform.tasks import make_env
+    from platform.tasks.reference import FixedPolicy
 
     seed_everything(cfg.seed)
     budget = cfg.budget
@@ -112,6 +114,11 @@ def train(cfg: DictConfig, run, stop, prune=None) -> float:
                        OmegaConf.to_container(cfg.method, resolve=True), seed=cfg.seed, device=cfg.device)
     tag = f"[{cfg.method.name} seed={cfg.seed}]"
     run.set_tag("parameters", agent.parameter_count)
+    # The floor a learner must beat: holding still on the very evaluation episodes (cheap, deterministic).
+    still = evaluate(FixedPolicy("still", int(np.prod(env.action_space.shape))), eval_env, budget.eval_episodes,
+                     cfg.env.eval_seed)
+    if not run.reopened:
+        run.log_metrics({f"floor/still/{key.removeprefix('eval/')}": value for key, value in still.items()}, 0)
     # The contact-geometry curriculum picks each training episode's task; without it episodes
     # sample the env's full distribution into one replay buffer.
     curriculum = Curriculum(cfg.curriculum, cfg.seed) if curriculum_enabled(cfg) else None
@@ -174,7 +181,9 @@ def train(cfg: DictConfig, run, stop, prune=None) -> float:
         """Logs the evaluation of ``step`` (and, at the end, the diagnostics); None if it was stopped."""
         from platform.report.video import EpisodeVideo
 
-        trace = [] if step == budget.total_steps else None
+        haptics = cfg.env.get("haptics")
+        felt = haptics is not None and haptics.enabled and not haptics.get("zeroed")  # an attention worth drawing
+        trace = [] if step == budget.total_steps and felt else None
         video = EpisodeVideo(cfg.env.max_episode_steps) if filmed(step) else None
         metrics = evaluate(agent, eval_env, budget.eval_episodes, cfg.env.eval_seed, trace, stop, video)
         if metrics is None:
@@ -257,9 +266,9 @@ def train(cfg: DictConfig, run, stop, prune=None) -> float:
                 eta = elapsed / (step - first_step + 1) * (budget.total_steps - step)
                 run.set_tags({"last_step": step, "eta_s": int(eta), "heartbeat": int(time.time())})
                 run.flush()
-                log.info("%s step %d/%d | %.1f steps/s | eval success %.2f return %.1f | ETA %s", tag, step,
-                         budget.total_steps, perf["perf/env_steps_per_s"], eval_metrics["eval/success_once"],
-                         eval_metrics["eval/return"], _eta(eta))
+                log.info("%s step %d/%d | %.1f steps/s | eval success %.2f return %.1f (holding still: %.1f) | ETA %s",
+                         tag, step, budget.total_steps, perf["perf/env_steps_per_s"], eval_metrics["eval/success_once"],
+                         eval_metrics["eval/return"], still["eval/return"], _eta(eta))
                 interval_start, interval_steps = time.perf_counter(), 0
                 update_seconds, timed_updates = 0.0, 0
                 if prune is not None and step < budget.total_steps and prune(step, eval_metrics):

@@ -34,6 +34,7 @@ class Group(BaseModel):
 class Haptics(Group):
     """Absent keys: the toy envs' haptics, which have no simulator behind them."""
     enabled: bool
+    zeroed: bool
     window: PositiveInt
     source: Literal["observer", "ft_sensor"] | None = None
     observer_method: Literal["momentum", "direct"] | None = None
@@ -60,6 +61,10 @@ class ComplexPegInsertionKwargs(ComplexPegHoleKwargs):
     max_roll_deg: NonNegative
     pos_scale: Positive
     rot_scale: Positive
+    max_lead: Positive
+    max_lead_rad: Positive
+    success_bonus: NonNegative
+    tool_frame: Literal["peg_head", "tcp"]
 
 
 # envs whose task_kwargs have a schema; both hold ComplexPeg-Hole objects (annotations, tiers)
@@ -131,6 +136,7 @@ class Curriculum(Group):
     stage_weights: list[list[Fraction]]
     perturbation_intervals: list[list[Fraction]]
     configurations_per_bucket: PositiveInt
+    recurring_share: Fraction
     episodes_per_evaluation: PositiveInt
     window: PositiveInt
     m_of_k: PositiveInt
@@ -146,6 +152,14 @@ class Ablation(Group):
     label: Annotated[str, Field(min_length=1)]  # its name in figures and tables
 
 
+class Claim(Group):
+    """A comparison the report states with its statistics: ``better`` against ``worse``, each a row of
+    the experiment written method/ablation (cgthwm/none)."""
+    name: Annotated[str, Field(min_length=1)]
+    better: Annotated[str, Field(pattern=r"^[a-z0-9_]+/[a-z0-9_]+$")]
+    worse: Annotated[str, Field(pattern=r"^[a-z0-9_]+/[a-z0-9_]+$")]
+
+
 class Experiment(Group):
     """A paper experiment (conf/experiment/): its jobs are methods x ablations x seeds."""
     name: Annotated[str, Field(min_length=1)]
@@ -155,6 +169,7 @@ class Experiment(Group):
     ablations: Annotated[list[str], Field(min_length=1)]
     ablations_of: dict[str, Annotated[list[str], Field(min_length=1)]] = {}  # per method, instead of ablations
     seeds: PositiveInt
+    claims: list[Claim] = []
 
     @model_validator(mode="after")
     def _consistent(self):
@@ -166,6 +181,12 @@ class Experiment(Group):
         if unknown:
             raise ValueError(f"experiment.ablations: {', '.join(unknown)} not in conf/ablation/ "
                              f"(known: {', '.join(known)})")
+        pairs = {f"{m}/{a}" for m in self.methods for a in self.ablations_of.get(m, self.ablations)}
+        for claim in self.claims:
+            for side in (claim.better, claim.worse):
+                if side not in pairs:
+                    raise ValueError(f"experiment.claims: {claim.name!r} compares {side}, not a row of the "
+                                     f"experiment ({', '.join(sorted(pairs))})")
         return self
 
 

@@ -71,6 +71,45 @@ def test_one_frame_changes_the_latent_only_with_haptics():
         torch.testing.assert_close(ablated.encode_obs(obs), ablated.encode_obs(changed))  # the key is ignored
 
 
+def test_the_matched_haptic_ablation_keeps_the_network_and_only_zeroes_the_signal():
+    """ablation=haptic (the default one) changes the input, not the capacity: the same parameters, a
+    window of zeros; ablation=haptic_removed drops the key and with it g and the gate."""
+    from platform.cli import compose
+    from platform.tasks import make_env
+
+    def agent_for(ablation):
+        env = make_env(compose(["env=point_mass_haptic", f"ablation={ablation}"]).env)
+        obs, _ = env.reset(seed=0)
+        for _ in range(3):
+            obs, *_ = env.step(np.ones(2, dtype=np.float32))
+        return make_agent("cgthwm", env.observation_space, env.action_space, params(), seed=0), obs
+
+    (full, felt), (matched, zeroed), (removed, _) = (agent_for(a) for a in ("none", "haptic", "haptic_removed"))
+    assert np.abs(felt["haptics"]).max() > 0 and not zeroed["haptics"].any()  # the same key, no signal
+    assert matched.parameter_count == full.parameter_count
+    assert matched.haptic_parameter_count == full.haptic_parameter_count > 0
+    assert removed.parameter_count < full.parameter_count and removed.haptic_parameter_count == 0
+
+
+def test_observed_annotations_do_not_shift_the_haptic_window():
+    """ComplexPeg-Hole's annotations sort before the haptics: the encoder must find the window by key
+    (env.annotations_in_obs=true once fed the haptic encoder the annotations)."""
+    spaces = gym.spaces.Dict({"annotations": gym.spaces.Box(-np.inf, np.inf, (27,), np.float32),
+                              "haptics": WITH_HAPTICS["haptics"], "state": STATE})
+    agent = make_agent("cgthwm", spaces, ACTIONS, params(), seed=0)
+    rng = np.random.default_rng(3)
+    obs = observation(rng) | {"annotations": rng.standard_normal(27).astype(np.float32)}
+    encoder = agent.model._encoder
+    with torch.no_grad():
+        agent.encode_obs(obs)
+        from_window = encoder.haptic(torch.as_tensor(obs["haptics"])[None])[1]
+        torch.testing.assert_close(encoder.last_attention, from_window)  # g saw the haptics, not annotations
+        other = obs | {"annotations": obs["annotations"] + 5.0}
+        assert not torch.allclose(agent.encode_obs(obs), agent.encode_obs(other))  # h sees the annotations
+        agent.encode_obs(other)
+        torch.testing.assert_close(encoder.last_attention, from_window)
+
+
 def test_the_haptic_ablation_is_tdmpc2_on_the_state():
     full = make_agent("cgthwm", WITH_HAPTICS, ACTIONS, params(), seed=0)
     ablated = make_agent("cgthwm", STATE_ONLY, ACTIONS, params(), seed=0)
@@ -96,10 +135,10 @@ def test_haptics_decide_the_toy_task(tmp_path):
         [client.get_experiment_by_name("point_mass_haptic").experiment_id], JOB_RUNS)}
     final = {a: client.get_metric_history(r.info.run_id, "eval/return")[-1].value for a, r in runs.items()}
     assert final["none"] > 3 * final["haptic"] + 3, final
-    assert int(runs["none"].data.tags["parameters"]) > int(runs["haptic"].data.tags["parameters"])
+    assert runs["none"].data.tags["parameters"] == runs["haptic"].data.tags["parameters"]  # matched: one network
     artifacts = [f.path for f in client.list_artifacts(runs["none"].info.run_id, "diagnostics")]
     assert artifacts == ["diagnostics/haptic_attention.png"]
-    assert not client.list_artifacts(runs["haptic"].info.run_id, "diagnostics")
+    assert not client.list_artifacts(runs["haptic"].info.run_id, "diagnostics")  # no attention over zeros
 
 
 @pytest.mark.integration
@@ -121,7 +160,7 @@ def test_ablation_multirun_logs_every_job(tmp_path):
         # The values the agent used, not the config's nulls: size 1's ensemble, the heuristic discount.
         assert (run.data.params["method.num_q"], run.data.params["method.discount"]) == ("2", "0.95")
         assert run.data.params["method.mlp_dim"] == "128"  # the smoke budget's width
-        assert run.data.params["env.haptics.enabled"] == ("False" if run.data.tags["ablation"] == "haptic" else "True")
+        assert run.data.params["env.haptics.zeroed"] == ("True" if run.data.tags["ablation"] == "haptic" else "False")
         if run.data.tags["ablation"] != "haptic":
             assert run.data.tags["ablation"] == f"window_{window}"
         assert [m.step for m in client.get_metric_history(run.info.run_id, "eval/success_once")] == [150, 300]

@@ -26,7 +26,7 @@ def feed(curriculum, successes, start_step=0, replay=False):
     step, promoted = start_step, []
     for success in successes:
         step += EPISODE
-        task = Task(curriculum.stage, step, replay)
+        task = Task(curriculum.stage, step, replay, recurring=True)
         if "curriculum/promotion" in curriculum.record(task, bool(success), step):
             promoted.append(step)
     return step, promoted
@@ -133,7 +133,7 @@ def test_a_synthetic_stream_replays_only_configurations_that_are_hard_when_drawn
     # 8 configurations in bucket 0; the first two always fail, the third fails until its 6th try,
     # the rest always succeed. Replays must come only from configurations hard at that moment
     # (0 of their last 3 tries succeeded, threshold 0.3), and the third must leave once solved.
-    curriculum = Curriculum(config(dwell_steps=10**9, configurations_per_bucket=8,
+    curriculum = Curriculum(config(dwell_steps=10**9, configurations_per_bucket=8, recurring_share=1.0,
                                    pool={"probability": 0.3, "attempts": 3, "threshold": 0.3}), seed=0)
     seeds = [int(s) for s in curriculum.configurations[0]]
     tries = dict.fromkeys(seeds, 0)
@@ -141,7 +141,7 @@ def test_a_synthetic_stream_replays_only_configurations_that_are_hard_when_drawn
     for episode in range(3000):
         hard_before = set(curriculum.pool.hard)
         task = curriculum.next_task(episode * EPISODE)
-        assert task.bucket == 0 and task.seed in tries          # fresh draws come from the fixed set
+        assert task.bucket == 0 and task.seed in tries          # recurring_share=1: every draw from the fixed set
         if task.replay:
             assert (task.bucket, task.seed) in hard_before
             replays.append(task.seed)
@@ -158,12 +158,28 @@ def test_a_synthetic_stream_replays_only_configurations_that_are_hard_when_drawn
     assert abs(np.mean([r in seeds[:2] for r in replays]) - 1) < 0.01 and len(replays) > 500
 
 
+def test_ordinary_episodes_draw_fresh_configurations_and_only_the_recurring_share_can_become_hard():
+    """The curriculum's episodes are as diverse as a run's without it: only ``recurring_share`` of them
+    come from the fixed sets (so that the pool can measure a configuration over tries)."""
+    curriculum = Curriculum(config(dwell_steps=10**9, configurations_per_bucket=8, recurring_share=0.2,
+                                   pool={"probability": 0.0}), seed=0)
+    fixed = {int(s) for s in curriculum.configurations[0]}
+    tasks = [curriculum.next_task(i * EPISODE) for i in range(4000)]
+    recurring = np.array([t.recurring for t in tasks])
+    assert abs(recurring.mean() - 0.2) < 4 * np.sqrt(0.2 * 0.8 / 4000)
+    assert all((t.seed in fixed) == t.recurring for t in tasks)      # fresh seeds are not the fixed ones
+    assert len({t.seed for t in tasks if not t.recurring}) == (~recurring).sum()  # and never repeat
+    for task in tasks[:300]:
+        curriculum.record(task, False, 0)                             # everything fails
+    assert {seed for _, seed in curriculum.pool.tracked} <= fixed     # a fresh failure is never tracked
+
+
 def test_pool_replays_reach_next_task_and_do_not_count_for_promotion():
     curriculum = Curriculum(config(dwell_steps=0, pool={"probability": 1.0}), seed=0)
     for _ in range(3):
-        curriculum.record(Task(0, 42, False), False, 100)
+        curriculum.record(Task(0, 42, False, True), False, 100)
     task = curriculum.next_task(200)
-    assert task == Task(0, 42, True)
+    assert task == Task(0, 42, True, True)
     blocks_before = len(curriculum.evaluations), len(curriculum.block)
     curriculum.record(task, True, 300)
     assert (len(curriculum.evaluations), len(curriculum.block)) == blocks_before
@@ -229,9 +245,9 @@ def test_staged_replay_keeps_stages_apart_and_mixes_them():
 
 def test_reset_options_for_each_env():
     intervals = config().perturbation_intervals
-    assert reset_options(Task(2, 5, False), "ComplexPegHole-v1", intervals) == {
+    assert reset_options(Task(2, 5, False, False), "ComplexPegHole-v1", intervals) == {
         "perturbation": [0.667, 1.0], "tier": "hard"}
-    assert reset_options(Task(0, 5, False), "PegInsertionSide-v1", intervals) == {"perturbation": [0.0, 0.333]}
+    assert reset_options(Task(0, 5, False, False), "PegInsertionSide-v1", intervals) == {"perturbation": [0.0, 0.333]}
     assert BUCKETS == ("easy", "medium", "hard")
 
 

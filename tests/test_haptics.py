@@ -136,10 +136,15 @@ def test_bias_and_lowpass_are_applied():
     np.testing.assert_allclose(obs["haptics"][-1, :3], [1.0, 2.0, -7.0], atol=0.3)
 
 
-def test_haptic_ablation_removes_the_key():
-    env = make_env(compose(["ablation=haptic"]).env)
-    obs, _ = env.reset(seed=0)
-    assert set(obs) == {"state"} and set(env.observation_space.spaces) == {"state"}
+def test_the_haptic_ablations_zero_the_window_or_remove_the_key():
+    zeroed = make_env(compose(["ablation=haptic"]).env)
+    obs, _ = zeroed.reset(seed=0)
+    for _ in range(3):
+        obs, *_ = zeroed.step(zeroed.action_space.sample())
+    assert obs["haptics"].shape == (6, 6) and not obs["haptics"].any()  # the held peg weighs, and reads 0
+    removed = make_env(compose(["ablation=haptic_removed"]).env)
+    obs, _ = removed.reset(seed=0)
+    assert set(obs) == {"state"} and set(removed.observation_space.spaces) == {"state"}
 
 
 def test_vector_env_in_subprocesses_matches_single_envs():
@@ -225,7 +230,7 @@ def test_free_motion_reads_the_held_pegs_weight_for_every_source_and_method():
     """The accuracy benchmark's free-motion scene: nothing touches, the arm carries the peg."""
     from platform.bench.haptics_accuracy import free_episode, free_metrics
 
-    env = haptic_env("ablation=haptic")
+    env = haptic_env("env.haptics.enabled=false")
     recorder = free_episode(env, seed=0)
     weight = peg_mass(env) * 9.81
     for name in recorder.sources:
@@ -242,7 +247,7 @@ def test_a_known_load_on_a_finger_or_the_hand_is_read_in_full_by_every_source(li
     forces leave out, the F/T sensor reads 1.2 N of it and the observer 5.8 N plus 2.7 N sideways."""
     from platform.bench.haptics_accuracy import known_load_episode
 
-    env = haptic_env("ablation=haptic")
+    env = haptic_env("env.haptics.enabled=false")
     recorder, truth = known_load_episode(env, link_name, axis)
     for name in recorder.sources:
         reading = recorder.series(name)[-1]
@@ -251,8 +256,8 @@ def test_a_known_load_on_a_finger_or_the_hand_is_read_in_full_by_every_source(li
 
 
 def test_finger_coupling_is_configurable_and_either_closes_both_fingers_together():
-    tendon = make_env(compose(["ablation=haptic", "env.finger_coupling=tendon"]).env)
-    drives = make_env(compose(["ablation=haptic"]).env)
+    tendon = make_env(compose(["env.haptics.enabled=false", "env.finger_coupling=tendon"]).env)
+    drives = make_env(compose(["env.haptics.enabled=false"]).env)
     assert tendon.unwrapped.finger_coupling == "tendon" and drives.unwrapped.finger_coupling == "drives"
     # A closing grip moves both fingers together either way (the mimic controller's one target).
     for env in (tendon, drives):

@@ -56,7 +56,7 @@ def fig6_store(tmp_path_factory):
         for seed in range(4 if ablation == "haptic" else 5):
             log_run(client, experiment, tags("cgthwm", ablation, seed), params(), curves(row, seed))
     out = tmp / "figures"
-    paths = build.report(["fig6_ablations"], uri, out, reps=500)
+    paths = build.report(["fig6_ablations"], data.MlflowSource(uri), out, reps=500)
     return uri, out / "fig6_ablations" / "paper", paths
 
 
@@ -133,9 +133,9 @@ def test_the_figure_draws_the_csv_with_cgthwm_on_top(fig6_store):
     _, out, _ = fig6_store
     design = data.declared_design("fig6_ablations")
     uri = fig6_store[0]
-    client = data.client_for(uri)
-    table = data.run_table(client, "fig6_ablations")
-    runs = data.load_runs(client, table)
+    source = data.MlflowSource(uri)
+    table = source.run_table("fig6_ablations")
+    runs = data.load_runs(source, table)
     summary = stats.summarize(design, runs, "eval/success_once", stats.step_grid(table[table.used]))
     per_row = {r.label: len(stats.row_runs(runs, r)) for r in design.rows}
     from platform.report import figures
@@ -158,7 +158,7 @@ def test_declared_methods_without_runs_are_reported_missing_not_dropped(tmp_path
     for method, seeds in (("cgthwm", 5), ("sac", 3)):
         for seed in range(seeds):
             log_run(client, experiment, tags(method, "none", seed), params(), curves(0 if method == "cgthwm" else 2, seed))
-    build.report(["fig4_complex_peg_hole"], uri, tmp_path / "out", reps=200)
+    build.report(["fig4_complex_peg_hole"], data.MlflowSource(uri), tmp_path / "out", reps=200)
     out = tmp_path / "out" / "fig4_complex_peg_hole" / "paper"
     summary = pd.read_csv(out / "fig4_complex_peg_hole.csv")
     n = summary.groupby("label").n.max()
@@ -277,3 +277,24 @@ def test_a_methods_ablations_beside_other_methods_keep_its_colour_and_change_the
     assert [r.label for r in rows] == ["CG-THWM (ours), full method", "CG-THWM (ours), w/o haptics", "TD-MPC2", "SAC"]
     assert rows[0].colour == rows[1].colour != rows[2].colour
     assert [r.linestyle for r in rows] == ["-", "--", "-", "-"]
+
+
+def test_an_export_redraws_the_same_figures_and_tables_without_the_store(fig6_store, tmp_path):
+    """--export writes runs and metric histories into a folder; --from draws from it what MLflow gives."""
+    uri, out, _ = fig6_store
+    source = data.MlflowSource(uri)
+    runs_path, metrics_path = source.export("fig6_ablations", tmp_path / "export")
+    exported = data.ExportedSource(tmp_path / "export")
+    assert exported.experiments() == ["fig6_ablations"]
+    live, again = source.run_table("fig6_ablations"), exported.run_table("fig6_ablations")
+    pd.testing.assert_frame_equal(live.drop(columns="params").sort_values("run_id").reset_index(drop=True),
+                                  again.drop(columns="params").sort_values("run_id").reset_index(drop=True),
+                                  check_dtype=False)
+    redrawn = tmp_path / "figures"
+    build.report(["fig6_ablations"], exported, redrawn, reps=500)
+    for name in ("fig6_ablations.csv", "results.csv", "table1.md"):
+        pd.testing.assert_frame_equal(pd.read_csv(out / name, sep="\t" if name.endswith(".md") else ","),
+                                      pd.read_csv(redrawn / "fig6_ablations" / "paper" / name,
+                                                  sep="\t" if name.endswith(".md") else ","))
+    with pytest.raises(data.ReportError, match="no exported runs"):
+        data.ExportedSource(tmp_path)

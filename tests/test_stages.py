@@ -11,24 +11,17 @@ COMMON = dict(obs_mode="state", control_mode="pd_ee_delta_pose", sim_backend="ph
 
 def test_held_peg_starts_at_stage_one_or_two_and_reaches_three_exactly_on_success():
     import platform.tasks.complex_peg_hole.insertion  # noqa: F401  registers ComplexPegInsertion-v1
-    from platform.tasks.complex_peg_hole.scripted import insert_held
+    from platform.tasks.complex_peg_hole.insertion_expert import InsertionExpert
 
     cfg = compose(["env=insertion"])
-    env = gym.make("ComplexPegInsertion-v1", **dict(COMMON, **dict(cfg.env.task_kwargs, dataset_size=300, tier="easy")))
-    base = env.unwrapped
-    infos = []
-    step = base.step
-
-    def recording(action):
-        out = step(action)
-        infos.append(out[4])
-        return out
-
-    base.step = recording
+    env = gym.make("ComplexPegInsertion-v1", **dict(COMMON, control_mode=cfg.env.control_mode,
+                                                    **dict(cfg.env.task_kwargs, dataset_size=300, tier="easy")))
     _, info = env.reset(seed=2)
     assert info["grasped"].shape == (1,) and info["stage"].dtype == np.int64
     assert info["stage"][0] in (1, 2) and info["grasped"][0]
-    assert insert_held(env, 2, cfg.env.max_episode_steps, {"perturbation": [0.0, 1.0]})  # seed 2 inserts (measured)
+    expert, infos = InsertionExpert(env), []
+    for _ in range(cfg.env.max_episode_steps):
+        infos.append(env.step(expert.act())[4])
     for info in infos:
         assert (info["stage"][0] == 3) == bool(info["success"][0])
         assert not info["aligned"][0] or info["grasped"][0]

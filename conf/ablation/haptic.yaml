@@ -1,8 +1,9 @@
 # @package _global_
-# No haptics: observations carry `state` only (the `haptics` key is gone, not zeroed).
+# No haptic signal: the `haptics` window is there and all zeros, so the network is the same (same
+# parameter count) and only the signal is gone. ablation=haptic_removed drops the key instead.
 ablation:
   name: haptic
   label: w/o haptics    # its name in figures and tables
 env:
   haptics:
-    enabled: false
+    zeroed: true

@@ -10,8 +10,10 @@ perturbation_intervals:    # |offset| of peg and box x, y, heading as fractions 
   - [0.0, 0.333]           # (non-overlapping and increasing; [0, 1] is the original's randomization)
   - [0.333, 0.667]
   - [0.667, 1.0]
-configurations_per_bucket: 2000  # fixed (object, poses) seeds per bucket that episodes draw from, so that a
-                           # configuration recurs and the hard-case pool can measure it over tries
+configurations_per_bucket: 2000  # fixed (object, poses) seeds per bucket, drawn once per run
+recurring_share: 0.2       # of the episodes not replayed from the pool: this share draws one of the fixed seeds,
+                           # so that a configuration recurs and the pool can measure it over tries; the rest
+                           # draw fresh configurations, as diverse as the episodes of a run without the curriculum
 episodes_per_evaluation: 10  # training episodes of a stage per success-rate evaluation
 window: 5                  # K: evaluations in the sliding window
 m_of_k: 4                  # M: of the K, at least M at or above the threshold

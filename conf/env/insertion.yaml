@@ -8,13 +8,18 @@ defaults:
 
 name: insertion
 id: ComplexPegInsertion-v1
-max_episode_steps: 60      # 3 s at 20 Hz: the head travels 9-13 cm (standoff plus the depth success asks)
+control_mode: pd_ee_target_delta_pose   # the target accumulates: a zero action holds the peg where it is
+max_episode_steps: 60      # 3 s at 20 Hz
 task_kwargs:
   tier: null               # all tiers, so the curriculum can pick one; evaluation reports each (hard: 0.5-1 mm)
   dataset_size: 3000       # objects in the in-memory table
-  standoff: 0.02           # m between the peg head and the opening at the start
-  max_offset: 0.01         # m: the head's lateral offset from the hole axis at perturbation 1, per axis
-  max_tilt_deg: 5.0        # the peg axis' tilt from the hole axis at perturbation 1, per axis
-  max_roll_deg: 10.0       # the section's roll away from the hole's at perturbation 1 (non-circular sections)
-  pos_scale: 0.02          # m of TCP target per control step at action 1 (ManiSkill: 0.1); the arm gets ~35 % of it
-  rot_scale: 0.05          # rad the TCP turns per control step at action 1 (ManiSkill's default 0.1)
+  standoff: 0.002          # m between the peg head and the opening at the start
+  max_offset: 0.005        # m: the head's lateral offset from the hole axis at perturbation 1, per axis
+  max_tilt_deg: 2.5        # the peg axis' tilt from the hole axis at perturbation 1, per axis
+  max_roll_deg: 5.0        # the section's roll away from the hole's at perturbation 1 (non-circular sections)
+  tool_frame: peg_head     # the frame actions move and turn: peg_head (a tool frame at the peg's tip) | tcp
+  pos_scale: 0.005         # m the target moves per control step at action 1 (ManiSkill: 0.1)
+  rot_scale: 0.01          # rad the target turns per control step at action 1 (ManiSkill: 0.1)
+  max_lead: 0.01           # m the target may lead the measured TCP (x the arm's stiffness: the most it can push)
+  max_lead_rad: 0.05       # rad the target's orientation may lead the TCP's
+  success_bonus: 3.0       # reward per step while inserted beyond the shaped terms' 1

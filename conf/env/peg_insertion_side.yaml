@@ -17,7 +17,8 @@ finger_coupling: drives    # drives: the fingers share one drive target | tendon
 annotations_in_obs: false # ComplexPeg-Hole only: the object's annotations as an observation key (the curriculum reads them from info)
 
 haptics:                   # the paper's f_t: the last `window` wrench samples (platform/tasks/haptics.py)
-  enabled: true            # false (ablation=haptic) removes the `haptics` key from observations
+  enabled: true            # false (ablation=haptic_removed) removes the `haptics` key from observations
+  zeroed: false            # true (ablation=haptic): the window is there, all zeros (same network, no signal)
   source: observer         # observer: from joint torques and the robot model, as a Franka does | ft_sensor
   observer_method: direct  # direct: q'' from PhysX's exact finite difference, unfiltered | momentum: generalized-momentum
                            # observer, tau_ext low-passed at gain K (20 ms late on impacts; README, Haptics)

@@ -7,5 +7,6 @@ defaults:
 name: point_mass_haptic
 id: PointMassHaptic-v0
 haptics:
-  enabled: true            # false (ablation=haptic) removes the `haptics` key
+  enabled: true            # false (ablation=haptic_removed) removes the `haptics` key
+  zeroed: false            # true (ablation=haptic): the window is there, all zeros
   window: 4                # frames in the window (one per step here)

@@ -1,8 +1,10 @@
 # @package _global_
-# The paper's claims at CPU scale (README "CPU tier"): on the insertion tier, CG-THWM against its
-# own ablations (no haptics, no curriculum) and against TD-MPC2 and SAC, 3 seeds, 10k steps each
-# (budget=cpu_tier). The claim metric is eval/hard/success (0.5-1 mm clearance); every tier is logged.
-# Launch: python -m platform.run -m +experiment=cpu_claims hydra/launcher=parallel
+# The paper's claims at CPU scale (README "CPU tier"): on the insertion tier, CG-THWM against its own
+# ablations (no haptic signal, no curriculum), TD-MPC2 and SAC, 5 seeds each (the first sitting,
+# ~2 h on 2 cores); TD-MPC, MoDem, DEMO³ and PPO with 3 (the second sitting). Launch:
+#   python -m platform.run -m +experiment=cpu_claims method=cgthwm,tdmpc2,sac hydra/launcher=parallel
+#   python -m platform.demos record env=insertion count=10      # MoDem's and DEMO³'s demonstrations
+#   python -m platform.run -m +experiment=cpu_claims method=tdmpc,modem,demo3,ppo seed=0-2 hydra/launcher=parallel
 defaults:
   - override /env: insertion
   - override /budget: cpu_tier
@@ -11,10 +13,15 @@ experiment:
   name: cpu_claims
   figure: CPU tier
   title: CG-THWM's claims on the CPU insertion tier
-  methods: [cgthwm, tdmpc2, sac]
+  methods: [cgthwm, tdmpc2, sac, tdmpc, modem, demo3, ppo]
   ablations: [none, haptic, curriculum]
-  ablations_of: {tdmpc2: [none], sac: [none]}   # the baselines as they are: the curriculum is CG-THWM's
-  seeds: 3
+  ablations_of: {tdmpc2: [none], sac: [none], tdmpc: [none], modem: [none], demo3: [none], ppo: [none]}
+  seeds: 5
+  claims:                  # the report's claims.md: P(better > worse) with its interval, per claim
+    - {name: haptics help, better: cgthwm/none, worse: cgthwm/haptic}
+    - {name: the curriculum helps, better: cgthwm/none, worse: cgthwm/curriculum}
+    - {name: the world model beats model-free, better: cgthwm/none, worse: sac/none}
+    - {name: TD-MPC2 beats model-free, better: tdmpc2/none, worse: sac/none}
 tracking:
   experiment: ${experiment.name}
 hydra:

@@ -12,3 +12,4 @@ ent_coef: 0.0
 vf_coef: 0.5
 max_grad_norm: 0.5
 net_arch: [256, 256]       # hidden layers of policy and value networks
+normalize_obs: true        # running mean/std of observations, clipped at 10 std (SB3's VecNormalize; RL Zoo's robotics settings)

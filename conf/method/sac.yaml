@@ -10,3 +10,4 @@ tau: 0.005                 # Polyak coefficient of the target critics
 ent_coef: auto             # entropy temperature, tuned towards -dim(A)
 gradient_steps: 1          # updates per env step
 net_arch: [256, 256]       # hidden layers of actor and critics
+normalize_obs: true        # running mean/std of observations, clipped at 10 std (SB3's VecNormalize; RL Zoo's robotics settings)

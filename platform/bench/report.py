@@ -78,7 +78,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--store", type=Path, help="a directory to keep the store in (default: a temporary one)")
     args = parser.parse_args(argv)
     from platform.report.build import report
-    from platform.report.data import client_for, load_runs, run_table
+    from platform.report.data import MlflowSource, load_runs
 
     with tempfile.TemporaryDirectory() as tmp:
         root = args.store or Path(tmp)
@@ -95,14 +95,14 @@ def main(argv: list[str] | None = None) -> None:
         points = per_run_reads(uri, "bench_report")
         per_run = time.perf_counter() - tick
         tick = time.perf_counter()
-        client = client_for(uri)
-        runs = load_runs(client, run_table(client, "bench_report"))
+        source = MlflowSource(uri)
+        runs = load_runs(source, source.run_table("bench_report"))
         batched = time.perf_counter() - tick
         assert sum(len(c) for c in runs.curves.values()) == points
         print(f"reading {points} points: per run and metric {per_run:.2f} s, batched {batched:.2f} s "
               f"({per_run / batched:.1f}x)")
         tick = time.perf_counter()
-        paths = report(["bench_report"], uri, root / "figures", reps=2000)
+        paths = report(["bench_report"], source, root / "figures", reps=2000)
         print(f"make figures (read, statistics, {len(paths)} files): {time.perf_counter() - tick:.2f} s")
 
 

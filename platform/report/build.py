@@ -23,8 +23,8 @@ import pandas as pd
 
 from platform import tracking
 from platform.report import figures, stats, tables
-from platform.report.data import (LEFT_OUT, SUCCESS, TIERS, Design, ReportError, adhoc_design, client_for,
-                                  declared_design, declared_experiments, load_runs, run_table)
+from platform.report.data import (LEFT_OUT, SUCCESS, TIERS, Design, ExportedSource, MlflowSource, ReportError,
+                                  adhoc_design, declared_design, declared_experiments, load_runs)
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_OUT = REPO_ROOT / "reports" / "figures"
@@ -44,6 +44,14 @@ def write_experiment(design: Design, runs, budget: str, out: Path, reps: int) ->
     tiers = [t for t in TIERS if f"eval/{t}/{SUCCESS}" in runs.curves]
     paths = _write_curves(design, runs, budget, out, per_row, tiers)
     paths += _write_results(design, runs, budget, out, per_row, tiers, reps)
+    if design.claims:
+        claims = stats.claims(design, runs, reps)
+        claims.to_csv(out / "claims.csv", index=False)
+        (out / "claims.md").write_text(
+            f"# {design.figure or design.name}: the claims (budget={budget})\n\nEach run's last evaluation; "
+            f"IQM and P(better > worse) with 95% stratified-bootstrap intervals ({reps} resamples, rliable).\n\n"
+            + tables.markdown(tables.claims_display(claims)))
+        paths += [out / "claims.md", out / "claims.csv"]
     setup = tables.table_one(design, runs)
     (out / "table1.md").write_text(f"# Table I: experimental setup of {design.name} (budget={budget})\n\n"
                                    "Read from the runs' logged configs.\n\n" + tables.markdown(setup))
@@ -112,11 +120,12 @@ def _index_section(design: Design, budget: str, runs, paths: list[Path], out: Pa
     return "\n".join(lines) + "\n"
 
 
-def report(experiments: list[str] | None, uri: str, out: Path, reps: int) -> list[Path]:
-    """Writes every figure and table; ``experiments`` None: every experiment in the store with a finished run."""
-    client = client_for(uri)
+def report(experiments: list[str] | None, source, out: Path, reps: int) -> list[Path]:
+    """Writes every figure and table; ``experiments`` None: every experiment in the store with a finished run.
+    ``source``: an MlflowSource or an ExportedSource."""
+    uri = source.where
     declared = declared_experiments()
-    in_store = [e.name for e in client.search_experiments() if e.name != "Default"]
+    in_store = source.experiments()
     if experiments:
         for name in experiments:
             if name not in declared and name not in in_store:
@@ -130,7 +139,7 @@ def report(experiments: list[str] | None, uri: str, out: Path, reps: int) -> lis
         targets += [(name, None) for name in in_store if name not in covered]
     written, sections = [], []
     for name, design in targets:
-        table = run_table(client, design.mlflow_experiment if design else name)
+        table = source.run_table(design.mlflow_experiment if design else name)
         finished = table[table.used]
         if finished.empty:
             if experiments:
@@ -141,7 +150,7 @@ def report(experiments: list[str] | None, uri: str, out: Path, reps: int) -> lis
             continue
         design = design or adhoc_design(name, table)
         for budget in sorted(finished.budget.unique()):
-            runs = load_runs(client, table[table.budget == budget])
+            runs = load_runs(source, table[table.budget == budget])
             target = out / design.name / budget
             paths = write_experiment(design, runs, budget, target, reps)
             written += paths
@@ -162,15 +171,27 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--tracking-uri", help="default: the config's tracking.uri (the embedded store)")
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT)
     parser.add_argument("--bootstrap-reps", type=int, default=2000, help="stratified-bootstrap resamples")
+    parser.add_argument("--export", type=Path, metavar="FOLDER", help="instead of drawing: write the --experiment's "
+                        "runs and metric histories into FOLDER (runs.csv, metrics.csv.gz)")
+    parser.add_argument("--from", dest="source", type=Path, metavar="FOLDER",
+                        help="draw from an --export folder instead of MLflow")
     args = parser.parse_args(argv)
     if args.bootstrap_reps < 1:
         print(f"error: --bootstrap-reps must be at least 1 (got {args.bootstrap_reps}); the default is 2000",
               file=sys.stderr)
         raise SystemExit(2)
-    uri = tracking.resolve_uri(args.tracking_uri)
+    if args.export and (not args.experiment or len(args.experiment) != 1 or args.source):
+        print("error: --export writes one MLflow experiment's runs: give one --experiment (and no --from)",
+              file=sys.stderr)
+        raise SystemExit(2)
     started = time.perf_counter()
     try:
-        paths = report(args.experiment, uri, args.out, args.bootstrap_reps)
+        source = ExportedSource(args.source) if args.source else MlflowSource(tracking.resolve_uri(args.tracking_uri))
+        if args.export:
+            written = source.export(args.experiment[0], args.export)
+            print(f"exported {args.experiment[0]} from {source.where}: {', '.join(map(str, written))}")
+            return
+        paths = report(args.experiment, source, args.out, args.bootstrap_reps)
     except ReportError as exc:
         print(f"error: {exc}", file=sys.stderr)
         raise SystemExit(2)

@@ -2,6 +2,7 @@
 MLflow, read in batches (one query per metric for all runs, not one per run)."""
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -13,8 +14,10 @@ from platform.tiers import TIERS  # per-tier evaluation metrics: eval/<tier>/suc
 from platform.report.style import LINESTYLES, METHODS, VARIANT_COLOURS
 
 SUCCESS = "success_once"  # the figures' success rate: an evaluation episode that succeeded at any step
+CLAIM_METRICS = {"eval/success_once": "final success", "eval/return": "final return"}  # what claims are judged on
 LEFT_OUT = ("FAILED", "KILLED", "RUNNING", "SCHEDULED")  # counted, never drawn
 BULK_RESULTS = 25000  # an MLflow server answers at most this many points per bulk request
+EXPORTED_RUNS, EXPORTED_METRICS = "runs.csv", "metrics.csv.gz"  # an export's two files (MlflowSource.export)
 
 
 class ReportError(Exception):
@@ -43,6 +46,7 @@ class Design:
     seeds: int
     mlflow_experiment: str
     launch: str = "python -m platform.run"  # the command that launches it
+    claims: list[tuple[str, Row, Row]] = field(default_factory=list)  # (name, better, worse)
 
 
 def declared_experiments() -> list[str]:
@@ -88,8 +92,10 @@ def declared_design(name: str) -> Design:
     from platform.launch import experiment_pairs
 
     rows = make_rows(experiment_pairs(exp))
+    by_pair = {f"{row.method}/{row.ablation}": row for row in rows}
+    claims = [(c.name, by_pair[c.better], by_pair[c.worse]) for c in exp.get("claims") or []]
     return Design(exp.name, exp.figure, exp.title, rows, int(exp.seeds), mlflow_experiment=cfg.tracking.experiment,
-                  launch=f"python -m platform.run -m +experiment={name}")
+                  launch=f"python -m platform.run -m +experiment={name}", claims=claims)
 
 
 def adhoc_design(mlflow_experiment: str, runs: pd.DataFrame) -> Design:
@@ -130,6 +136,17 @@ def client_for(uri: str):
     return MlflowClient(tracking_uri=uri)
 
 
+TABLE_COLUMNS = ["run_id", "status", "start_time", "method", "ablation", "seed", "budget", "git_commit", "params"]
+
+
+def _mark_used(table: pd.DataFrame) -> pd.DataFrame:
+    """A rerun of a seed replaces the older run: the newest finished run per (row, seed) is used."""
+    finished = table[table.status == "FINISHED"].sort_values("start_time", ascending=False)
+    newest = finished.drop_duplicates(["method", "ablation", "seed", "budget"]).run_id
+    table["used"] = table.run_id.isin(set(newest))
+    return table
+
+
 def run_table(client, mlflow_experiment: str) -> pd.DataFrame:
     """Every platform run of the MLflow experiment (all statuses), one row each; empty if none."""
     from platform import tracking
@@ -142,13 +159,64 @@ def run_table(client, mlflow_experiment: str) -> pd.DataFrame:
                      "method": tags.get("method"), "ablation": tags.get("ablation", "none"),
                      "seed": int(tags.get("seed", -1)), "budget": tags.get("budget", "?"),
                      "git_commit": tags.get("git_commit", "unknown"), "params": params})
-    table = pd.DataFrame(rows, columns=["run_id", "status", "start_time", "method", "ablation", "seed", "budget",
-                                        "git_commit", "params"])
-    # A rerun of a seed replaces the older run: the newest finished run per (row, seed) is used.
-    finished = table[table.status == "FINISHED"].sort_values("start_time", ascending=False)
-    newest = finished.drop_duplicates(["method", "ablation", "seed", "budget"]).run_id
-    table["used"] = table.run_id.isin(set(newest))
-    return table
+    return _mark_used(pd.DataFrame(rows, columns=TABLE_COLUMNS))
+
+
+class MlflowSource:
+    """Runs as MLflow holds them (``uri``: an embedded store or a server)."""
+
+    def __init__(self, uri: str):
+        self.where, self.client = uri, client_for(uri)
+
+    def experiments(self) -> list[str]:
+        return [e.name for e in self.client.search_experiments() if e.name != "Default"]
+
+    def run_table(self, mlflow_experiment: str) -> pd.DataFrame:
+        return run_table(self.client, mlflow_experiment)
+
+    def histories(self, run_ids: list[str], key: str) -> pd.DataFrame:
+        return metric_histories(self.client, run_ids, key)
+
+    def export(self, mlflow_experiment: str, out: Path) -> tuple[Path, Path]:
+        """Writes the experiment's runs (one row each: status, tags, params) and every metric point they
+        logged but MLflow's system metrics, so that reports can be redrawn without the store (``--from``)."""
+        table = self.run_table(mlflow_experiment)
+        if table.empty:
+            raise ReportError(f"experiment '{mlflow_experiment}' has no runs in {self.where}; nothing to export")
+        keys = sorted({k for run_id in table.run_id for k in self.client.get_run(run_id).data.metrics
+                       if not k.startswith("system/")})
+        points = pd.concat([self.histories(table.run_id.tolist(), key).assign(key=key) for key in keys],
+                           ignore_index=True)
+        out.mkdir(parents=True, exist_ok=True)
+        runs_path, metrics_path = out / EXPORTED_RUNS, out / EXPORTED_METRICS
+        table.drop(columns="used").assign(experiment=mlflow_experiment,
+                                          params=table.params.map(json.dumps)).to_csv(runs_path, index=False)
+        points[["run_id", "key", "step", "value"]].to_csv(metrics_path, index=False)
+        return runs_path, metrics_path
+
+
+class ExportedSource:
+    """Runs as ``MlflowSource.export`` wrote them into a folder (reports/benchmarks/...)."""
+
+    def __init__(self, folder: Path):
+        if not (folder / EXPORTED_RUNS).is_file() or not (folder / EXPORTED_METRICS).is_file():
+            raise ReportError(f"{folder} holds no exported runs ({EXPORTED_RUNS}, {EXPORTED_METRICS}); write them "
+                              "with python -m platform.report --experiment NAME --export FOLDER")
+        self.where = str(folder)
+        self.table = pd.read_csv(folder / EXPORTED_RUNS, dtype={"run_id": str, "git_commit": str})
+        self.table["params"] = self.table.params.map(json.loads)
+        self.points = pd.read_csv(folder / EXPORTED_METRICS, dtype={"run_id": str})
+
+    def experiments(self) -> list[str]:
+        return sorted(self.table.experiment.unique())
+
+    def run_table(self, mlflow_experiment: str) -> pd.DataFrame:
+        rows = self.table[self.table.experiment == mlflow_experiment][TABLE_COLUMNS].reset_index(drop=True)
+        return _mark_used(rows)
+
+    def histories(self, run_ids: list[str], key: str) -> pd.DataFrame:
+        points = self.points[(self.points.key == key) & self.points.run_id.isin(run_ids)]
+        return points[["run_id", "step", "value"]].reset_index(drop=True)
 
 
 def metric_histories(client, run_ids: list[str], key: str) -> pd.DataFrame:
@@ -203,12 +271,15 @@ def _rest_histories(store, run_ids: list[str], key: str, per_request: int = 40) 
     return points
 
 
-def load_runs(client, table: pd.DataFrame) -> Runs:
-    """The used runs' success curves: overall and, where logged, per tier."""
+def load_runs(source, table: pd.DataFrame) -> Runs:
+    """The used runs' success curves (``source``: an MlflowSource or ExportedSource): overall and, where
+    logged, per tier."""
     used = table[table.used].run_id.tolist()
     runs = Runs(table)
-    for key in [f"eval/{SUCCESS}"] + [f"eval/{tier}/{SUCCESS}" for tier in TIERS]:
-        history = metric_histories(client, used, key) if used else pd.DataFrame(columns=["run_id", "step", "value"])
+    for key in [f"eval/{SUCCESS}", *CLAIM_METRICS] + [f"eval/{tier}/{SUCCESS}" for tier in TIERS]:
+        if key in runs.curves:
+            continue
+        history = source.histories(used, key) if used else pd.DataFrame(columns=["run_id", "step", "value"])
         if len(history) or key == f"eval/{SUCCESS}":
             runs.curves[key] = history.sort_values(["run_id", "step"]).drop_duplicates(["run_id", "step"], keep="last")
     return runs

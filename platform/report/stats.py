@@ -127,6 +127,36 @@ def results(design: Design, scores: dict[str, np.ndarray], reps: int, seed: int 
     return pd.DataFrame(rows)
 
 
+def claims(design: Design, runs: Runs, reps: int, seed: int = 0) -> pd.DataFrame:
+    """Per declared claim (better row against worse row) and claim metric: each side's n, mean and IQM
+    [95% CI] of the final evaluation, and P(better > worse) [95% CI] (the stratified bootstrap of
+    ``results``); NaN where a side has no finished run."""
+    from rliable import metrics
+
+    from platform.report.data import CLAIM_METRICS
+
+    out = []
+    for name, better, worse in design.claims:
+        for key, metric in CLAIM_METRICS.items():
+            if key not in runs.curves:
+                continue
+            scores = final_scores(design, runs, key)
+            x, y = scores[better.label], scores[worse.label]
+            entry = {"claim": name, "metric": metric, "better": better.label, "worse": worse.label,
+                     "n_better": len(x), "n_worse": len(y), "n_declared": design.seeds}
+            rng = np.random.default_rng(seed)
+            for side, values in (("better", x), ("worse", y)):
+                low, high = interval(iqm(resample(values, reps, rng))) if len(values) else (np.nan, np.nan)
+                entry |= {f"{side}_mean": values.mean() if len(values) else np.nan,
+                          f"{side}_iqm": metrics.aggregate_iqm(values) if len(values) else np.nan,
+                          f"{side}_iqm_low": low, f"{side}_iqm_high": high}
+            if len(x) and len(y):
+                low, high = interval(improvement(resample(x, reps, rng), resample(y, reps, rng)))
+                entry |= {"p_improve": metrics.probability_of_improvement(x, y), "p_low": low, "p_high": high}
+            out.append(entry)
+    return pd.DataFrame(out)
+
+
 def performance_profiles(scores: dict[str, np.ndarray], taus: np.ndarray, reps: int,
                          seed: int = 0) -> pd.DataFrame:
     """Per row and threshold tau: the fraction of runs whose final success exceeds tau [95% CI]."""

@@ -65,6 +65,20 @@ def results_display(results: pd.DataFrame, reference: str) -> pd.DataFrame:
     })
 
 
+def claims_display(claims: pd.DataFrame) -> pd.DataFrame:
+    """The claims as text: each side's mean and IQM [95% CI] with its seeds, and P(better > worse) [95% CI]."""
+    return pd.DataFrame({
+        "claim": claims.claim, "metric": claims.metric,
+        "better (seeds): mean, IQM [95% CI]": [
+            f"{r.better} ({r.n_better} of {r.n_declared}): {r.better_mean:.2f}, "
+            f"{_interval(r.better_iqm, r.better_iqm_low, r.better_iqm_high)}" for r in claims.itertuples()],
+        "worse (seeds): mean, IQM [95% CI]": [
+            f"{r.worse} ({r.n_worse} of {r.n_declared}): {r.worse_mean:.2f}, "
+            f"{_interval(r.worse_iqm, r.worse_iqm_low, r.worse_iqm_high)}" for r in claims.itertuples()],
+        "P(better > worse) [95% CI]": [_interval(r.p_improve, r.p_low, r.p_high) for r in claims.itertuples()],
+    })
+
+
 def markdown(table: pd.DataFrame) -> str:
     cells = [[str(v) for v in row] for row in table.itertuples(index=False)]
     lines = ["| " + " | ".join(table.columns) + " |", "|" + "---|" * len(table.columns)]

@@ -17,7 +17,8 @@ def make_env(env_cfg, render: bool = False):
         if env_cfg.id == "PointMass-v0":
             return PointMass(env_cfg.max_episode_steps, reward_mode=reward_mode)
         window = env_cfg.haptics.window if env_cfg.haptics.enabled else None
-        return PointMass(env_cfg.max_episode_steps, hidden_goal=True, haptics_window=window, reward_mode=reward_mode)
+        return PointMass(env_cfg.max_episode_steps, hidden_goal=True, haptics_window=window, reward_mode=reward_mode,
+                         haptics_zeroed=env_cfg.haptics.zeroed)
     from platform.tasks.maniskill import make_env as make_maniskill_env
 
     return make_maniskill_env(env_cfg, render)

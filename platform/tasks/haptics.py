@@ -226,7 +226,8 @@ class HapticStream:
 
     def reset(self, seed: int | None, env_mask: torch.Tensor | None = None) -> None:
         """After the env's reset: rebind to the (possibly rebuilt) scene and clear the window."""
-        self.source = make_source(self.env, self.cfg)  # handles go stale on reconfigure
+        # handles go stale on reconfigure; the matched haptic ablation (zeroed) samples nothing
+        self.source = None if self.cfg.zeroed else make_source(self.env, self.cfg)
         if seed is not None:
             self.generator.manual_seed(int(seed))
         mask = slice(None) if env_mask is None else env_mask

@@ -23,8 +23,9 @@ class PointMass(gym.Env):
     render_mode = "rgb_array"
 
     def __init__(self, max_episode_steps: int = 50, hidden_goal: bool = False, haptics_window: int | None = None,
-                 reward_mode: str = "dense"):
+                 reward_mode: str = "dense", haptics_zeroed: bool = False):
         self.max_episode_steps, self.hidden_goal, self.window = max_episode_steps, hidden_goal, haptics_window
+        self.zeroed = haptics_zeroed  # the matched haptic ablation: the window is there, and all zeros
         self.sparse = reward_mode == "sparse"  # 1 at the goal, else 0: what demonstrations are for
         spaces = {"state": gym.spaces.Box(-np.inf, np.inf, (4 if hidden_goal else 6,), np.float32)}
         if haptics_window:
@@ -57,7 +58,7 @@ class PointMass(gym.Env):
         if self.window:
             self.haptics = np.roll(self.haptics, -1, axis=0)
             self.haptics[-1] = 0
-            self.haptics[-1, :2] = SPRING * (self.goal - self.position)
+            self.haptics[-1, :2] = 0.0 if self.zeroed else SPRING * (self.goal - self.position)
         distance = float(np.linalg.norm(self.position - self.goal))
         reward = float(distance < GOAL_RADIUS) if self.sparse else 1.0 - np.tanh(4.0 * distance)
         info = {"success": distance < GOAL_RADIUS, "stage": 2 if distance < GOAL_RADIUS else int(distance < NEAR_RADIUS)}

@@ -21,7 +21,6 @@ GAIN = 3.0  # > 1: the arm sags under the peg each step, a plain delta would lea
 KI = 0.3  # integral gain of the axis servo (per step), for the sag that the P part leaves
 INTEGRAL_LIMIT = 0.01  # m of summed lateral error: anti-windup
 PUSH_STEP = 0.003  # m advanced along the hole axis per control step once aligned
-ENTERED_PUSH_STEP = 0.006  # m per step once past the face, where the hole guides the head (insertion tier)
 
 
 def _matrix(pose) -> np.ndarray:
@@ -76,30 +75,12 @@ def insert(env, seed: int, max_steps: int = 200) -> bool:
     return align_and_push(env, 6, max_steps)
 
 
-def insert_held(env, seed: int, max_steps: int, options: dict | None = None) -> bool:
-    """One scripted episode on a raw ComplexPegInsertion-v1 env, the peg held from the start, within
-    ``max_steps`` (the env's episode length); True on success."""
-    env.reset(seed=seed, options=options)
-    scale = env.unwrapped.action_scale
-
-    def to_env_action(action):
-        scaled = action.copy()
-        scaled[:6] = np.clip(action[:6] / scale, -1, 1)
-        return scaled
-
-    # It starts roughly lined up; its episodes are short, so it pushes faster once the hole guides the head.
-    return align_and_push(env, 0, max_steps, to_env_action, line_up=False, entered_push_step=ENTERED_PUSH_STEP)
-
-
-def align_and_push(env, steps: int, max_steps: int, to_env_action=None, line_up: bool = True,
-                   entered_push_step: float = PUSH_STEP) -> bool:
-    """From a held peg: line it up with the hole 3 cm before the face (``line_up``), then push it in
-    (see the module docstring). ``to_env_action`` maps a pd_ee_delta_pose action to the env's own (the
-    insertion tier scales its actions); ``steps`` already taken count against ``max_steps``."""
-    servo = HoleServo(env.unwrapped, line_up, entered_push_step)
+def align_and_push(env, steps: int, max_steps: int) -> bool:
+    """From a held peg: line it up with the hole 3 cm before the face, then push it in (see the module
+    docstring); ``steps`` already taken count against ``max_steps``."""
+    servo = HoleServo(env.unwrapped)
     while steps < max_steps:
-        action = servo.act()
-        _, _, _, _, info = env.step(action if to_env_action is None else to_env_action(action))
+        _, _, _, _, info = env.step(servo.act())
         steps += 1
         if servo.pushing_before_step and bool(info["success"][0]):
             return True
@@ -162,11 +143,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--per-tier", type=int, default=10)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--env", choices=["complex_peg_hole", "insertion"], default="complex_peg_hole",
-                        help="insertion: ComplexPegInsertion-v1, per tier and curriculum perturbation interval")
     args = parser.parse_args()
-    if args.env == "insertion":
-        return main_insertion(args)
     import gymnasium as gym
 
     import platform.tasks.complex_peg_hole.env  # noqa: F401
@@ -177,28 +154,6 @@ def main() -> None:
                        control_mode="pd_ee_delta_pose", sim_backend="physx_cpu", render_backend="cpu")
         outcomes = [insert(env, seed=args.seed + i) for i in range(args.per_tier)]
         print(f"{tier:7s} scripted insertion success {np.mean(outcomes):.2f} ({sum(outcomes)}/{len(outcomes)})")
-        env.close()
-
-
-def main_insertion(args) -> None:
-    import gymnasium as gym
-
-    import platform.tasks.complex_peg_hole.insertion  # noqa: F401
-    from platform.cli import compose
-    from platform.curriculum import BUCKETS
-
-    cfg = compose(["env=insertion"])
-    kwargs = dict(cfg.env.task_kwargs, finger_coupling=cfg.env.finger_coupling)
-    for tier in BUCKETS:
-        kwargs["tier"] = tier
-        env = gym.make("ComplexPegInsertion-v1", obs_mode="state", control_mode="pd_ee_delta_pose",
-                       sim_backend="physx_cpu", render_backend="cpu", **kwargs)
-        cells = []
-        for interval in cfg.curriculum.perturbation_intervals:
-            outcomes = [insert_held(env, args.seed + i, cfg.env.max_episode_steps, {"perturbation": list(interval)})
-                        for i in range(args.per_tier)]
-            cells.append(f"perturbation {list(interval)}: {np.mean(outcomes):.2f} ({sum(outcomes)}/{len(outcomes)})")
-        print(f"{tier:7s} scripted insertion on ComplexPegInsertion-v1, " + "; ".join(cells), flush=True)
         env.close()
 
 
