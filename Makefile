@@ -5,9 +5,9 @@ PY := $(VENV)/bin/python
 PYTHON ?= python3
 INSTALLED := $(VENV)/.installed
 SYSTEM_OK := $(VENV)/.system-ok
-# make run's job: SAC on the CPU insertion tier, ~10 min on 2 cores (README "CPU tier"); RUN_ARGS
+# make run's job: CG-THWM on the CPU insertion tier, ~10 min on 2 cores (README "CPU tier"); RUN_ARGS
 # replaces it, ARGS adds to it (e.g. ARGS=resume=never).
-RUN_ARGS ?= env=insertion method=sac budget=cpu_tier
+RUN_ARGS ?= env=insertion budget=cpu_tier
 # make server: an MLflow tracking server for jobs on other machines or many at once (jobs log to it
 # with tracking.uri=http://HOST:PORT); artifacts are stored by it and served through it.
 HOST ?= 127.0.0.1

@@ -213,3 +213,31 @@ def test_the_world_model_and_sac_train_on_the_tier_with_the_curriculum_and_per_t
         assert "floor/still/return" in run.data.metrics  # the floor the progress lines print
     cgthwm = next(r for r in runs if r.data.tags["method"] == "cgthwm")
     assert client.get_metric_history(cgthwm.info.run_id, "curriculum/stage")  # the curriculum drove its episodes
+    # The floor bench evaluates a trained agent against holding still on its own evaluation episodes.
+    job = next(p for p in (tmp_path / "multirun").iterdir() if p.name.endswith("_sac_s0"))
+    table = _floor("--run", str(job), "--episodes", "2")
+    row = next(line for line in table.splitlines() if line.startswith(f"| {job} |"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert cells[1:4] == ["sac", "300", "6"]  # method, its steps, 2 episodes a tier
+
+
+def _floor(*args: str) -> str:
+    import subprocess
+    import sys
+
+    from tests.helpers import ROOT
+
+    result = subprocess.run([sys.executable, "-m", "platform.bench.floor", *args], cwd=ROOT, capture_output=True,
+                            text=True, timeout=900)
+    assert result.returncode == 0, result.stderr[-3000:]
+    return result.stdout
+
+
+@pytest.mark.integration
+def test_the_floor_bench_prints_every_reference_policy_with_its_normalised_return():
+    table = _floor("--bc-episodes", "4", SMALL, "budget.eval_episodes=1")
+    rows = {line.split("|")[1].strip(): [c.strip() for c in line.strip("|").split("|")]
+            for line in table.splitlines() if line.startswith("| ") and not line.startswith("| policy")}
+    assert set(rows) == {"still", "random", "hover", "expert", "bc_4"}
+    assert rows["still"][2] == "0.00" and rows["expert"][2] == "1.00"  # normalised: still 0, expert 1
+    assert float(rows["expert"][1]) > float(rows["hover"][1]) > float(rows["still"][1])

@@ -27,7 +27,7 @@ def toy_runs(tmp_path_factory):
 
 
 def random_policy_return(episodes: int = 10) -> float:
-    from platform.bench.floor import FixedPolicy
+    from platform.tasks.reference import FixedPolicy
     from platform.cli import compose
     from platform.loop import evaluate
     from platform.tasks import make_env

@@ -1,12 +1,12 @@
-# The CPU insertion tier (env=insertion, README "CPU tier"): 13k steps a run, and the five claim
+# The CPU insertion tier (env=insertion, README "CPU tier"): 16k steps a run, and the five claim
 # variants x 5 seeds of +experiment=cpu_claims in ~2 h on 2 cores (two jobs at a time, one thread each).
 # The world models keep TD-MPC2's structure at model size 1 with narrower layers (256 / 128 / 64 instead
 # of 384 / 256 / 128: a step costs ~45 ms instead of ~75), a 64-sample, 3-iteration search (the paper's:
 # 512 x 6) and batches of 64 (256); SAC and PPO keep their defaults but for the warm-up and rollout
 # lengths, which scale with the budget.
 name: cpu_tier
-total_steps: 13000
-eval_every: 3250
+total_steps: 16000
+eval_every: 4000
 eval_episodes: 5           # per tier: 15 evaluation episodes of 60 steps
 video_every: 0             # off: lavapipe renders ~0.2 s a frame; budget.video_every=1 films every evaluation
 method_overrides:
@@ -16,7 +16,7 @@ method_overrides:
   tdmpc2: {model_size: 1, enc_dim: 128, mlp_dim: 256, latent_dim: 64, seed_steps: 1000, iterations: 3,
            num_samples: 64, num_elites: 8, num_pi_trajs: 4, batch_size: 64}
   tdmpc: {seed_steps: 1000, iterations: 3, num_samples: 64, num_elites: 8, batch_size: 64}
-  demo3: {handover_steps: 6500}  # DEMO³'s hand-over from the clone over half the budget
-# stages that fit in 13k steps (~215 episodes): short dwell, few recurring configurations
+  demo3: {handover_steps: 8000}  # DEMO³'s hand-over from the clone over half the budget
+# stages that fit in 16k steps (~265 episodes): short dwell, few recurring configurations
 curriculum_overrides: {dwell_steps: 2000, smoothing_steps: 1000, configurations_per_bucket: 30,
                        episodes_per_evaluation: 5}

@@ -1,7 +1,8 @@
 # ComplexPegInsertion-v1: the insertion phase of ComplexPegHole-v1 alone, the CPU-scale tier
-# (platform/tasks/complex_peg_hole/insertion.py). The peg starts in the closed gripper, its head
-# `standoff` before the opening, off the axis; the curriculum's perturbation intervals scale the
-# offsets below, its tiers pick the objects. Same observation dict and haptics as ComplexPegHole-v1.
+# (platform/tasks/complex_peg_hole/insertion.py; each value's reason: docs/cpu_tier.md). The peg starts
+# in the closed gripper, its head `standoff` before the opening, off the axis; the curriculum's
+# perturbation intervals scale the offsets below, its tiers pick the objects. The state adds the
+# controller's target and 28 insertion features to ComplexPegHole-v1's; the haptics are the same.
 defaults:
   - complex_peg_hole
   - _self_

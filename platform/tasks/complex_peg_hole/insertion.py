@@ -69,9 +69,10 @@ def _pose_matrix(p, q) -> np.ndarray:
 
 @register_env("ComplexPegInsertion-v1", max_episode_steps=60)
 class ComplexPegInsertionEnv(ComplexPegHoleEnv):
-    def __init__(self, *args, standoff: float = 0.01, max_offset: float = 0.01, max_tilt_deg: float = 5.0,
-                 max_roll_deg: float = 10.0, pos_scale: float = 0.01, rot_scale: float = 0.05, max_lead: float = 0.02,
-                 max_lead_rad: float = 0.2, success_bonus: float = 3.0, tool_frame: str = "peg_head", **kwargs):
+    def __init__(self, *args, standoff: float = 0.002, max_offset: float = 0.005, max_tilt_deg: float = 2.5,
+                 max_roll_deg: float = 5.0, pos_scale: float = 0.005, rot_scale: float = 0.01, max_lead: float = 0.01,
+                 max_lead_rad: float = 0.05, success_bonus: float = 3.0, tool_frame: str = "peg_head", **kwargs):
+        """The defaults are conf/env/insertion.yaml's (commented there)."""
         if tool_frame not in TOOL_FRAMES:
             raise ValueError(f"unknown tool_frame {tool_frame!r}; choose one of {', '.join(TOOL_FRAMES)}")
         self.tool_frame = tool_frame

@@ -1,10 +1,11 @@
 """The insertion tier's scripted expert and the hovering policy, in the tier's own action units.
 
 Both read privileged state (the peg's and the hole's poses, the clearance) and command the
-pd_ee_target_delta_pose target directly: each step's action moves the target to where the TCP must be
-for the peg to sit on the hole axis, turned to the nearest aligned roll. The expert then advances
-along the axis, ``PUSH_STEP`` a step before the opening while the head is within half the clearance of
-the axis, ``ENTERED_PUSH_STEP`` once the hole guides it, and holds at the depth success asks for.
+pd_ee_target_delta_pose target directly: each step's action moves the target ``GAIN`` of the way to
+where the peg sits on the hole axis, turned to the nearest aligned roll. The expert then advances
+along the axis, ``PUSH_STEP`` a step before the opening once the head is within half the clearance of
+the axis (until it is off by all of it), ``ENTERED_PUSH_STEP`` once the hole guides it, backs off the
+face while it lines up, and holds at the depth success asks for.
 ``Hover`` does the same without advancing: it lines the peg up before the opening and stays there,
 the reward's best case short of inserting (``python -m platform.bench.floor`` compares them).
 """
@@ -14,7 +15,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from platform.tasks.complex_peg_hole.env import INSERTED_DEPTH
-from platform.tasks.complex_peg_hole.insertion import aligned_rotation
+from platform.tasks.complex_peg_hole.insertion import MANISKILL_SCALE, aligned_rotation
 
 PUSH_STEP = 0.003  # m along the axis per step before the head is in the hole
 ENTERED_PUSH_STEP = 0.006  # m per step once it is: the hole guides the head
@@ -53,13 +54,12 @@ class InsertionExpert:
         share = 0.5 if not self.lined_up else 1.0
         self.lined_up = (np.linalg.norm(head[1:]) < share * float(base.hole_clearances()[0])
                          and max(tilt, abs(roll)) < 2 * share * ALIGN_TILT)
-        lined_up = self.lined_up
         # The target goes where the peg is lined up (its lateral and angular errors as measured now) and,
         # once lined up, along the axis from where the target already is, at the push speed: measured
         # depth would lag the arm, the target's does not.
         depth = (commanded @ base.head_local)[0]
         self.inserted = self.inserted or head[0] >= -INSERTED_DEPTH  # from then on it holds there
-        if self.advance and (entered or lined_up):
+        if self.advance and (entered or self.lined_up):
             depth = min(depth + (ENTERED_PUSH_STEP if entered else PUSH_STEP), -INSERTED_DEPTH + AIM_PAST_SUCCESS)
         elif not entered:
             # off the axis before the opening: back off the face, at the push speed, to line up
@@ -77,7 +77,7 @@ class InsertionExpert:
         the action moves the controlled (tool) frame."""
         base = self.base
         target = base.tcp_target
-        scale = base.action_scale * 0.1  # m and rad per unit of action
+        scale = base.action_scale * MANISKILL_SCALE  # m and rad per unit of action
         action = np.zeros(7, dtype=np.float32)
         action[:3] = ((tcp_wanted @ base.tool)[:3, 3] - (target @ base.tool)[:3, 3]) / scale[:3]
         # The controller turns the target by Rx(a) Ry(b) Rz(c), (a, b, c) = -rot_scale x the action.
