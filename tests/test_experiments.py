@@ -104,22 +104,27 @@ def test_the_users_own_ablation_sweep_is_unchanged(uri):
     assert "experiment" not in cfg and cfg.tracking.experiment == "peg_insertion_side"
 
 
-def test_cpu_claims_runs_five_variants_and_its_jobs_outside_the_design_log_nothing(uri, tmp_path):
+def test_cpu_claims_runs_every_method_and_the_claim_variants_and_its_jobs_outside_the_design_log_nothing(uri, tmp_path):
     import mlflow
 
     from platform.launch import outside_design
     from platform.report.data import declared_design
     from tests.helpers import run_platform
 
-    _, job_list = jobs(["+experiment=cpu_claims", "budget=smoke", f"tracking.uri={uri}"])
+    # The first sitting: the claim variants, 5 seeds (the README's command).
+    _, job_list = jobs(["+experiment=cpu_claims", "method=cgthwm,tdmpc2,sac", "budget=smoke", f"tracking.uri={uri}"])
     configs = [cli.compose_job(job)[0] for job in job_list]
     inside = {(c.method.name, c.ablation.name) for c in configs if not outside_design(c)}
     assert inside == {("cgthwm", "none"), ("cgthwm", "haptic"), ("cgthwm", "curriculum"), ("tdmpc2", "none"),
                       ("sac", "none")}
-    assert len(configs) == 27 and sum(outside_design(c) for c in configs) == 12  # 3 methods x 3 ablations x 3 seeds
+    assert len(configs) == 45 and sum(outside_design(c) for c in configs) == 20  # 3 methods x 3 ablations x 5 seeds
     assert {c.env.id for c in configs} == {"ComplexPegInsertion-v1"}
-    assert [(r.method, r.ablation) for r in declared_design("cpu_claims").rows] == [
-        ("cgthwm", "none"), ("cgthwm", "haptic"), ("cgthwm", "curriculum"), ("tdmpc2", "none"), ("sac", "none")]
+    design = declared_design("cpu_claims")
+    assert [(r.method, r.ablation) for r in design.rows] == [
+        ("cgthwm", "none"), ("cgthwm", "haptic"), ("cgthwm", "curriculum"), ("tdmpc2", "none"), ("sac", "none"),
+        ("tdmpc", "none"), ("modem", "none"), ("demo3", "none"), ("ppo", "none")]
+    assert [(name, better.label, worse.label) for name, better, worse in design.claims][0] == (
+        "haptics help", "CG-THWM (ours), full method", "CG-THWM (ours), w/o haptics")
     result = run_platform("+experiment=cpu_claims", "method=sac", "ablation=haptic", "seed=0", "budget=smoke",
                           f"tracking.uri={uri}", timeout=300)
     assert result.returncode == 0, result.stderr[-2000:]

@@ -15,6 +15,9 @@ COMPLEX_PEG_HOLE_STATE = 43  # ComplexPegHole-v1's state vector
 CONTROLLER_STATE = 7  # pd_ee_target_delta_pose's target pose in ManiSkill's proprioception
 
 
+EPISODE_STEPS = compose(["env=insertion"]).env.max_episode_steps
+
+
 def tier_env(*overrides):
     return make_env(compose(["env=insertion", SMALL, *overrides]).env)
 
@@ -45,7 +48,7 @@ def test_a_zero_action_holds_the_tcp_and_the_peg_where_they_start(env, tier):
         env.reset(seed=seed, options={"tier": tier})
         base = env.unwrapped
         tcp_start, peg_start = base.px_tcp.entity_pose.p.copy(), base.px_peg.entity_pose.p.copy()
-        for _ in range(env.spec.max_episode_steps):
+        for _ in range(EPISODE_STEPS):
             _, reward, _, truncated, info = env.step(np.zeros(7, dtype=np.float32))
             assert not info["success"]
         assert truncated
@@ -82,6 +85,7 @@ def _independent_features(base) -> np.ndarray:
     hole_to_root = (root * hole).to_transformation_matrix()[0].numpy()[:3, :3]
     tcp = (root * base.agent.tcp.pose).to_transformation_matrix()[0].numpy()
     target = base.tcp_target
+    tool = base.tool[:3, 3]  # the controlled frame (the peg head at the start) in the TCP's frame
     head_root = (root * base.peg.pose * base.peg_head_offsets).p[0].numpy()
     cm = 100.0
     return np.concatenate([
@@ -90,7 +94,7 @@ def _independent_features(base) -> np.ndarray:
          cm * float(base.rows[0]["clearance_mm"]) / 1000],
         cm * hole_to_root @ np.r_[0.0, head[1:]], hole_to_root[:, 0],
         hole_to_root @ Rotation.from_matrix(aligned @ rot.T).as_rotvec(), cm * (head_root - tcp[:3, 3]),
-        cm * (target[:3, 3] - tcp[:3, 3]), Rotation.from_matrix(target[:3, :3] @ tcp[:3, :3].T).as_rotvec()])
+        cm * (target[:3, :3] @ tool + target[:3, 3] - tcp[:3, :3] @ tool - tcp[:3, 3]), Rotation.from_matrix(target[:3, :3] @ tcp[:3, :3].T).as_rotvec()])
 
 
 @pytest.mark.parametrize("tier", ["easy", "medium", "hard"])
@@ -168,7 +172,7 @@ def test_the_expert_inserts_most_easy_objects_and_success_is_the_top_reward(env)
     for seed in range(10):
         env.reset(seed=seed, options={"tier": "easy"})
         expert.reset()
-        for _ in range(env.spec.max_episode_steps):
+        for _ in range(EPISODE_STEPS):
             _, reward, _, _, info = env.step(expert.act())
             assert (float(reward) > 1.0) == bool(info["success"])  # only success pays beyond the shaped terms' 1
         outcomes.append(bool(info["success"]))
@@ -179,7 +183,9 @@ def test_the_expert_inserts_most_easy_objects_and_success_is_the_top_reward(env)
 def test_the_numpy_control_step_sets_the_targets_maniskills_controller_sets(mode):
     import torch
 
-    env = tier_env(f"env.control_mode={mode}", "env.task_kwargs.max_lead=1.0", "env.task_kwargs.max_lead_rad=3.0")
+    # ManiSkill's controller moves the TCP: the tier's controlled frame set to it, and no lead bound.
+    env = tier_env(f"env.control_mode={mode}", "env.task_kwargs.tool_frame=tcp", "env.task_kwargs.max_lead=1.0",
+                   "env.task_kwargs.max_lead_rad=3.0")
     env.reset(seed=2)
     base = env.unwrapped
     arm = base.agent.controller.controllers["arm"]

@@ -185,16 +185,16 @@ def test_grid_interpolates_between_a_runs_evaluations_and_never_beyond():
 def test_reads_over_a_server_match_the_database_store_in_split_requests(fig6_store, tmp_path, monkeypatch):
     uri, _, _ = fig6_store
     with mlflow_server(tmp_path) as server:
-        source, target = MlflowClient(uri), MlflowClient(server)
-        experiment = target.create_experiment("fig6_ablations")
-        table = data.run_table(source, "fig6_ablations")
+        source, target = data.MlflowSource(uri), data.MlflowSource(server)
+        experiment = target.client.create_experiment("fig6_ablations")
+        table = source.run_table("fig6_ablations")
         expected = data.load_runs(source, table)
         for run in table[table.used].itertuples():
             history = {key: (c[c.run_id == run.run_id].step, c[c.run_id == run.run_id].value)
                        for key, c in expected.curves.items()}
-            log_run(target, experiment, tags(run.method, run.ablation, run.seed), run.params, history)
+            log_run(target.client, experiment, tags(run.method, run.ablation, run.seed), run.params, history)
         monkeypatch.setattr(data, "BULK_RESULTS", 25)  # 10 points a run: a request of 40 runs is split
-        got = data.load_runs(target, data.run_table(target, "fig6_ablations"))
+        got = data.load_runs(target, target.run_table("fig6_ablations"))
     for key, curve in expected.curves.items():
         assert len(got.curves[key]) == len(curve)
         merge = lambda c, t: c.merge(t[["run_id", "method", "ablation", "seed"]], on="run_id").drop(columns="run_id")

@@ -2,7 +2,8 @@
 
 For each experiment (conf/experiment/, or an MLflow experiment launched without one) and each
 budget its runs used, writes under ``--out`` (reports/figures/) ``<experiment>/<budget>/``:
-``<experiment>.{png,pdf,csv}`` (success against steps; ``_tiers`` per ComplexPeg-Hole tier),
+``<experiment>.{png,pdf,csv}`` (success against steps; ``_tiers`` per ComplexPeg-Hole tier; ``_return`` the return
+beside holding still's), ``claims.{md,csv}`` (an experiment's declared claims),
 ``profiles.{png,csv}``, ``results.{md,tex,csv}``, ``table1.{md,tex}`` and ``runs.csv``; and
 ``index.md`` listing them with the run ids and commits they were drawn from.
 
@@ -23,8 +24,8 @@ import pandas as pd
 
 from platform import tracking
 from platform.report import figures, stats, tables
-from platform.report.data import (LEFT_OUT, SUCCESS, TIERS, Design, ExportedSource, MlflowSource, ReportError,
-                                  adhoc_design, declared_design, declared_experiments, load_runs)
+from platform.report.data import (LEFT_OUT, RETURN, STILL_RETURN, SUCCESS, TIERS, Design, ExportedSource, MlflowSource,
+                                  ReportError, adhoc_design, declared_design, declared_experiments, load_runs)
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_OUT = REPO_ROOT / "reports" / "figures"
@@ -68,6 +69,14 @@ def _write_curves(design: Design, runs, budget: str, out: Path, per_row: dict, t
     overall.to_csv(out / f"{design.name}.csv", index=False)
     figure = figures.curves_figure(design, {"all tiers" if tiers else "": overall}, per_row, budget, left_out)
     paths = figures.save(figure, out / design.name) + [out / f"{design.name}.csv"]
+    if RETURN in runs.curves and len(runs.curves[RETURN]):  # the return, beside holding still's
+        returns = stats.summarize(design, runs, RETURN, grid)
+        returns.to_csv(out / f"{design.name}_return.csv", index=False)
+        still = runs.curves.get(STILL_RETURN)
+        floor = float(still.value.mean()) if still is not None and len(still) else None
+        figure = figures.curves_figure(design, {"all tiers" if tiers else "": returns}, per_row, budget, left_out,
+                                       ylabel="evaluation return", ylim=None, floor=floor)
+        paths += figures.save(figure, out / f"{design.name}_return") + [out / f"{design.name}_return.csv"]
     if tiers:
         panels = {f"tier: {t}": stats.summarize(design, runs, f"eval/{t}/{SUCCESS}", grid) for t in tiers}
         for tier, summary in zip(tiers, panels.values()):

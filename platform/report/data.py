@@ -14,7 +14,8 @@ from platform.tiers import TIERS  # per-tier evaluation metrics: eval/<tier>/suc
 from platform.report.style import LINESTYLES, METHODS, VARIANT_COLOURS
 
 SUCCESS = "success_once"  # the figures' success rate: an evaluation episode that succeeded at any step
-CLAIM_METRICS = {"eval/success_once": "final success", "eval/return": "final return"}  # what claims are judged on
+RETURN, STILL_RETURN = "eval/return", "floor/still/return"  # a run's return, and holding still's (logged once)
+CLAIM_METRICS = {"eval/success_once": "final success", RETURN: "final return"}  # what claims are judged on
 LEFT_OUT = ("FAILED", "KILLED", "RUNNING", "SCHEDULED")  # counted, never drawn
 BULK_RESULTS = 25000  # an MLflow server answers at most this many points per bulk request
 EXPORTED_RUNS, EXPORTED_METRICS = "runs.csv", "metrics.csv.gz"  # an export's two files (MlflowSource.export)
@@ -273,10 +274,10 @@ def _rest_histories(store, run_ids: list[str], key: str, per_request: int = 40) 
 
 def load_runs(source, table: pd.DataFrame) -> Runs:
     """The used runs' success curves (``source``: an MlflowSource or ExportedSource): overall and, where
-    logged, per tier."""
+    logged, per tier; their return, and holding still's on the same evaluation episodes."""
     used = table[table.used].run_id.tolist()
     runs = Runs(table)
-    for key in [f"eval/{SUCCESS}", *CLAIM_METRICS] + [f"eval/{tier}/{SUCCESS}" for tier in TIERS]:
+    for key in [f"eval/{SUCCESS}", *CLAIM_METRICS, STILL_RETURN] + [f"eval/{tier}/{SUCCESS}" for tier in TIERS]:
         if key in runs.curves:
             continue
         history = source.histories(used, key) if used else pd.DataFrame(columns=["run_id", "step", "value"])

@@ -21,7 +21,8 @@ def _legend_label(label: str, n: int, declared: int) -> str:
     return f"{label}: not run (n = 0 of {declared})" if n == 0 else f"{label} (n = {n} of {declared})"
 
 
-def draw_curves(ax, design: Design, summary: pd.DataFrame, runs_per_row: dict[str, int]) -> None:
+def draw_curves(ax, design: Design, summary: pd.DataFrame, runs_per_row: dict[str, int],
+                ylim: tuple[float, float] | None = (-0.03, 1.03)) -> None:
     # Steps in millions for the paper's budgets, in thousands for CPU-scale ones.
     scale, unit = (1e6, "millions") if summary.step.max() >= 1e5 else (1e3, "thousands")
     for row in design.rows:
@@ -38,19 +39,24 @@ def draw_curves(ax, design: Design, summary: pd.DataFrame, runs_per_row: dict[st
         ax.fill_between(x, curve["mean"] - curve["std"], curve["mean"] + curve["std"], color=row.colour,
                         alpha=0.18, linewidth=0, zorder=zorder)
     ax.set_xlabel(f"environment steps ({unit})")
-    ax.set_ylim(-0.03, 1.03)
+    if ylim is not None:
+        ax.set_ylim(*ylim)
     ax.grid(alpha=0.3)
 
 
 def curves_figure(design: Design, panels: dict[str, pd.DataFrame], runs_per_row: dict[str, int],
-                  budget: str, left_out: str):
-    """One panel per entry of ``panels`` (title -> summary), a shared legend below."""
+                  budget: str, left_out: str, ylabel: str = "success rate",
+                  ylim: tuple[float, float] | None = (-0.03, 1.03), floor: float | None = None):
+    """One panel per entry of ``panels`` (title -> summary), a shared legend below; ``floor``: holding
+    still's value on the same evaluation episodes, drawn as a dashed line."""
     plt = _pyplot()
     fig, axes = plt.subplots(1, len(panels), figsize=(6.4 * len(panels), 4.6), squeeze=False)
     for ax, (title, summary) in zip(axes[0], panels.items()):
-        draw_curves(ax, design, summary, runs_per_row)
+        draw_curves(ax, design, summary, runs_per_row, ylim)
+        if floor is not None:
+            ax.axhline(floor, color="0.4", linestyle="--", linewidth=1.0, label="holding still", zorder=1)
         ax.set_title(title)
-    axes[0][0].set_ylabel("success rate")
+    axes[0][0].set_ylabel(ylabel)
     heading = f"{design.figure + ': ' if design.figure else ''}{design.title} (budget={budget})"
     fig.suptitle(heading + (f"\n{left_out}" if left_out else ""), fontsize=10)
     handles, labels = axes[0][0].get_legend_handles_labels()

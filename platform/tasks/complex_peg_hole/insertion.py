@@ -50,7 +50,8 @@ GRIP_POINT = 0.5  # the grip's distance behind the peg's centre, in half lengths
 GRASP_RADIUS = 0.02  # m between the TCP and the grip point within which the peg counts as held
 IK_ATTEMPTS = 5
 START_ATTEMPTS = 10  # block placements tried before an unreachable start is kept as the arm gets near it
-MAX_START_PENETRATION = 0.002  # m: deeper, the peg or the arm starts inside something
+MAX_START_PENETRATION = 0.002  # m: deeper, the peg starts inside the block (a tilted corner may touch it)
+ARM_CLEARANCE = 0.001  # m: a robot link closer to the block or the table than this rejects the start
 MIN_SINGULAR_VALUE = 0.1  # of the TCP's Jacobian at the start: below, the arm is near full stretch and
                           # its IK stalls (seen at 0.01-0.07; starts that the servo solves have 0.12-0.2)
 MIN_TCP_HEIGHT = 0.05  # m above the table for the TCP at the start: the finger tips reach ~2 cm below it
@@ -152,28 +153,32 @@ class ComplexPegInsertionEnv(ComplexPegHoleEnv):
             joint.set_drive_target(target)
         start = sapien.Pose(peg_start)
         for _ in range(GRIP_STEPS):
-            self.px_peg.set_pose(start)
+            self.px_peg.set_entity_pose(start)
             self.px_peg.set_linear_velocity(np.zeros(3))
             self.px_peg.set_angular_velocity(np.zeros(3))
             self.scene.step()
-        clear = self._deepest_foreign_contact() < MAX_START_PENETRATION
+        clear = self._start_is_clear()
         jacobian = self.ik_model.compute_single_link_local_jacobian(np.r_[arm[:7], 0.0, 0.0], self.px_tcp.index)
         dexterous = np.linalg.svd(jacobian[:, :7], compute_uv=False)[-1] >= MIN_SINGULAR_VALUE
-        self.px_peg.set_pose(start)
+        self.px_peg.set_entity_pose(start)
         self.agent.robot.set_qpos(torch.as_tensor(np.r_[arm[:7], self.px_robot.get_qpos()[7:]][None], dtype=torch.float32))
         self.agent.robot.set_qvel(torch.zeros(1, 9))
         return peg_start, reached and clear and dexterous
 
-    def _deepest_foreign_contact(self) -> float:
-        """m of the deepest penetration between two bodies other than a finger and the peg it grips."""
-        deepest = 0.0
+    def _start_is_clear(self) -> bool:
+        """Neither the peg nor the arm presses into anything but the grip: the peg penetrates less than
+        MAX_START_PENETRATION, and no robot link comes within ARM_CLEARANCE of the block or the table
+        (an arm resting on the block is pushed off it once the episode starts)."""
+        robot = {link.entity.name for link in self.px_robot.get_links()}
         for contact in self.scene.px.get_contacts():
             names = {body.entity.name for body in contact.bodies}
-            if any("finger" in name for name in names) and any("peg" in name for name in names):
-                continue
-            for point in contact.points:
-                deepest = max(deepest, -point.separation)
-        return deepest
+            arm = names & robot
+            if arm and any("peg" in name for name in names) and all("finger" in name for name in arm):
+                continue  # the grip itself
+            limit = ARM_CLEARANCE if arm else -MAX_START_PENETRATION
+            if any(point.separation < limit for point in contact.points):
+                return False
+        return True
 
     def _peg_start(self, shape, dy: float, dz: float, turn: np.ndarray) -> np.ndarray:
         """The head standoff before the face and off the axis by (dy, dz), the peg turned about its head."""
