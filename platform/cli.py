@@ -321,6 +321,7 @@ def _preflight(argv: list[str]) -> tuple[list[str], list]:
     """The argv Hydra should see and the composed config of every job of the command."""
     from agents.params import DEMO_PARAMS, PARAMS
     from platform import tracking
+    from platform.launch import outside_design
 
     flags, overrides = split_argv(argv)
     overrides, aliased = expand_aliases(overrides)
@@ -352,15 +353,14 @@ def _preflight(argv: list[str]) -> tuple[list[str], list]:
                 _check_study(job)
         if cfg.checkpoint.resume:
             _check_checkpoint(cfg.checkpoint.resume, "checkpoint.resume")
-        if issubclass(PARAMS[cfg.method.name], DEMO_PARAMS):  # a method that learns from demonstrations
+        # A method that learns from demonstrations, in a job that runs (one outside the design ends at once)
+        if issubclass(PARAMS[cfg.method.name], DEMO_PARAMS) and not outside_design(cfg):
             _check_demos(cfg)
         uri = tracking.resolve_uri(cfg.tracking.uri)
         if uri not in checked_uris:
             tracking.check_reachable(uri)
             checked_uris.add(uri)
         configs.append(cfg)
-    from platform.launch import outside_design
-
     outside = sum(outside_design(cfg) for cfg in configs)
     if outside:
         print(f"preflight: {outside} of {len(configs)} jobs of the sweep (methods x ablations) are outside the "

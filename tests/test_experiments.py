@@ -84,7 +84,7 @@ def test_the_command_line_narrows_the_declared_matrix(uri):
     (["+experiment=fig6_ablations", "experiment.ablations=[none,nope]"], "nope not in conf/ablation/"),
     (["+experiment=fig6_ablations", "experiment.methods=[dreamer]"], "experiment.methods.0='dreamer'"),
     (["+experiment=fig6_ablations", "experiment.seeds=0"], "experiment.seeds=0"),
-    (["+experiment=cpu_claims", "+experiment.ablations_of.ppo=[none]"], "ppo not in experiment.methods"),
+    (["+experiment=cpu_claims", "experiment.methods=[cgthwm,sac]"], "tdmpc2, tdmpc, modem, demo3, ppo not in experiment.methods"),
 ])
 def test_bad_experiments_stop_in_the_preflight(uri, argv, message):
     with pytest.raises(cli.UsageError, match=message.replace("+", r"\+").replace("[", r"\[")):
@@ -125,6 +125,12 @@ def test_cpu_claims_runs_every_method_and_the_claim_variants_and_its_jobs_outsid
         ("tdmpc", "none"), ("modem", "none"), ("demo3", "none"), ("ppo", "none")]
     assert [(name, better.label, worse.label) for name, better, worse in design.claims][0] == (
         "haptics help", "CG-THWM (ours), full method", "CG-THWM (ours), w/o haptics")
+    # The second sitting: demonstrations recorded with the haptics on serve MoDem's and DEMO³'s own jobs;
+    # their zeroed-haptics jobs lie outside the design, so their demos are not asked for.
+    demos = demo_meta(tmp_path, cli.compose(["+experiment=cpu_claims"]).env)
+    second = cli.preflight(["+experiment=cpu_claims", "method=tdmpc,modem,demo3,ppo", "seed=0-2", "budget=smoke",
+                            f"demos.path={demos}", f"tracking.uri={uri}"])
+    assert "method=tdmpc,modem,demo3,ppo" in second
     result = run_platform("+experiment=cpu_claims", "method=sac", "ablation=haptic", "seed=0", "budget=smoke",
                           f"tracking.uri={uri}", timeout=300)
     assert result.returncode == 0, result.stderr[-2000:]
