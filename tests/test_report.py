@@ -127,6 +127,8 @@ def test_index_lists_every_file_with_its_runs_and_commits(fig6_store):
     for run_id in runs[runs.used].run_id:
         assert run_id in index
     assert "abc123" in index and "1 failed, 1 killed" in index
+    assert "| method | ablation | seed | minutes | run id | commit |" in index
+    assert (runs.end_time >= runs.start_time).all()  # what each run cost, from MLflow's own times
 
 
 def test_the_figure_draws_the_csv_with_cgthwm_on_top(fig6_store):
@@ -172,6 +174,26 @@ def test_declared_methods_without_runs_are_reported_missing_not_dropped(tmp_path
     assert sac.n == 3 and sac.p_improve == 1.0
     index = (tmp_path / "out" / "index.md").read_text()
     assert "Declared but without a finished run: TD-MPC2, DEMO³, MoDem, TD-MPC, PPO." in index
+
+
+def test_claims_compare_their_two_rows_and_a_side_without_runs_reads_as_missing(tmp_path):
+    uri = sqlite_uri(tmp_path / "mlflow.db")
+    client = MlflowClient(uri)
+    experiment = client.create_experiment("cpu_claims")
+    for ablation, row, seeds in (("none", 0, 5), ("haptic", 2, 5)):
+        for seed in range(seeds):
+            history = curves(row, seed) | {data.RETURN: (STEPS, 100 * known_success(row, seed))}
+            log_run(client, experiment, tags("cgthwm", ablation, seed, "cpu_tier"), params(), history)
+    build.report(["cpu_claims"], data.MlflowSource(uri), tmp_path / "out", reps=200)
+    out = tmp_path / "out" / "cpu_claims" / "cpu_tier"
+    claims = pd.read_csv(out / "claims.csv").set_index(["claim", "metric"])
+    haptics = claims.loc[("haptics help", "final return")]
+    assert (haptics.n_better, haptics.n_worse, haptics.n_declared) == (5, 5, 5)
+    assert haptics.p_improve == 1.0 and haptics.better_mean == pytest.approx(90 + 2 * 2)  # 0.9 + 0.02 x mean seed
+    missing = claims.loc[("TD-MPC2 beats model-free", "final return")]
+    assert missing.n_better == 0 and np.isnan(missing.p_improve)
+    assert "| TD-MPC2 beats model-free | final return | TD-MPC2 (0 of 5): —, — | SAC (0 of 5): —, — | — |" in (
+        out / "claims.md").read_text()
 
 
 def test_grid_interpolates_between_a_runs_evaluations_and_never_beyond():

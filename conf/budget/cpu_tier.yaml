@@ -1,7 +1,7 @@
 # The CPU insertion tier (env=insertion, README "CPU tier"): 16k steps a run, and the five claim
 # variants x 5 seeds of +experiment=cpu_claims in ~2 h on 2 cores (two jobs at a time, one thread each).
-# The world models keep TD-MPC2's structure at model size 1 with narrower layers (256 / 128 / 64 instead
-# of 384 / 256 / 128: a step costs ~45 ms instead of ~75), a 64-sample, 3-iteration search (the paper's:
+# The world models keep TD-MPC2's structure at model size 1 with narrower layers (encoder, hidden, latent
+# 128 / 256 / 64 instead of 256 / 384 / 128: a step costs ~45 ms instead of ~75), a 64-sample, 3-iteration search (the paper's:
 # 512 x 6) and batches of 64 (256); SAC and PPO keep their defaults but for the warm-up and rollout
 # lengths, which scale with the budget.
 name: cpu_tier

@@ -121,8 +121,10 @@ def _index_section(design: Design, budget: str, runs, paths: list[Path], out: Pa
              "Files: " + ", ".join(f"[{p.name}]({p.relative_to(out).as_posix()})" for p in paths) + "\n",
              f"Drawn from {len(used)} runs at commits {', '.join(sorted(set(used.git_commit)))}; "
              f"{_left_out(table) or 'none left out'}.\n",
-             "| method | ablation | seed | run id | commit |", "|---|---|---|---|---|"]
-    lines += [f"| {r.method} | {r.ablation} | {r.seed} | {r.run_id} | {r.git_commit} |" for r in used.itertuples()]
+             "Minutes: from the run's start to its end (a resumed run's include the time it was stopped).\n",
+             "| method | ablation | seed | minutes | run id | commit |", "|---|---|---|---|---|---|"]
+    lines += [f"| {r.method} | {r.ablation} | {r.seed} | {(r.end_time - r.start_time) / 60000:.1f} | {r.run_id} | "
+              f"{r.git_commit} |" for r in used.itertuples()]
     missing = [row.label for row in design.rows if not len(stats.row_runs(runs, row))]
     if missing:
         lines.append(f"\nDeclared but without a finished run: {', '.join(missing)}.")

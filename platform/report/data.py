@@ -137,7 +137,7 @@ def client_for(uri: str):
     return MlflowClient(tracking_uri=uri)
 
 
-TABLE_COLUMNS = ["run_id", "status", "start_time", "method", "ablation", "seed", "budget", "git_commit", "params"]
+TABLE_COLUMNS = ["run_id", "status", "start_time", "end_time", "method", "ablation", "seed", "budget", "git_commit", "params"]
 
 
 def _mark_used(table: pd.DataFrame) -> pd.DataFrame:
@@ -157,7 +157,7 @@ def run_table(client, mlflow_experiment: str) -> pd.DataFrame:
     for run in tracking.all_runs(client, found.experiment_id, tracking.JOB_RUNS) if found else []:
         tags, params = run.data.tags, run.data.params
         rows.append({"run_id": run.info.run_id, "status": run.info.status, "start_time": run.info.start_time,
-                     "method": tags.get("method"), "ablation": tags.get("ablation", "none"),
+                     "end_time": run.info.end_time, "method": tags.get("method"), "ablation": tags.get("ablation", "none"),
                      "seed": int(tags.get("seed", -1)), "budget": tags.get("budget", "?"),
                      "git_commit": tags.get("git_commit", "unknown"), "params": params})
     return _mark_used(pd.DataFrame(rows, columns=TABLE_COLUMNS))

@@ -143,7 +143,8 @@ def claims(design: Design, runs: Runs, reps: int, seed: int = 0) -> pd.DataFrame
             scores = final_scores(design, runs, key)
             x, y = scores[better.label], scores[worse.label]
             entry = {"claim": name, "metric": metric, "better": better.label, "worse": worse.label,
-                     "n_better": len(x), "n_worse": len(y), "n_declared": design.seeds}
+                     "n_better": len(x), "n_worse": len(y), "n_declared": design.seeds,
+                     "p_improve": np.nan, "p_low": np.nan, "p_high": np.nan}
             rng = np.random.default_rng(seed)
             for side, values in (("better", x), ("worse", y)):
                 low, high = interval(iqm(resample(values, reps, rng))) if len(values) else (np.nan, np.nan)

@@ -48,6 +48,10 @@ def table_one(design: Design, runs: Runs) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+def _number(value: float) -> str:
+    return "—" if np.isnan(value) else f"{value:.2f}"
+
+
 def _interval(point: float, low: float, high: float) -> str:
     return "—" if np.isnan(point) else f"{point:.2f} [{low:.2f}, {high:.2f}]"
 
@@ -70,10 +74,10 @@ def claims_display(claims: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame({
         "claim": claims.claim, "metric": claims.metric,
         "better (seeds): mean, IQM [95% CI]": [
-            f"{r.better} ({r.n_better} of {r.n_declared}): {r.better_mean:.2f}, "
+            f"{r.better} ({r.n_better} of {r.n_declared}): {_number(r.better_mean)}, "
             f"{_interval(r.better_iqm, r.better_iqm_low, r.better_iqm_high)}" for r in claims.itertuples()],
         "worse (seeds): mean, IQM [95% CI]": [
-            f"{r.worse} ({r.n_worse} of {r.n_declared}): {r.worse_mean:.2f}, "
+            f"{r.worse} ({r.n_worse} of {r.n_declared}): {_number(r.worse_mean)}, "
             f"{_interval(r.worse_iqm, r.worse_iqm_low, r.worse_iqm_high)}" for r in claims.itertuples()],
         "P(better > worse) [95% CI]": [_interval(r.p_improve, r.p_low, r.p_high) for r in claims.itertuples()],
     })
