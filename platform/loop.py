@@ -80,8 +80,9 @@ def evaluate(agent, env, n_episodes: int, first_seed: int, trace: list | None = 
         if metrics is None:
             return None
         for key, values in metrics.items():
-            results[f"eval/{tier}/{key}"] = float(values.mean())
-            overall[key] = overall.get(key, 0.0) + share * float(values.mean())
+            mean = float(values.mean())
+            results[f"eval/{tier}/{key}"] = mean
+            overall[key] = overall.get(key, 0.0) + share * mean
     return results | {f"eval/{key}": value for key, value in overall.items()}
 
 
