@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 PYTHON ?= python3
 INSTALLED := $(VENV)/.installed
 SYSTEM_OK := $(VENV)/.system-ok
-# make run's job: CG-THWM on the CPU insertion tier, ~10 min on 2 cores (README "CPU tier"); RUN_ARGS
+# make run's job: CG-THWM on the CPU insertion tier, ~10 min on 2 cores (docs/cpu_tier.md); RUN_ARGS
 # replaces it, ARGS adds to it (e.g. ARGS=resume=never).
 RUN_ARGS ?= env=insertion budget=cpu_tier
 # make server: an MLflow tracking server for jobs on other machines or many at once (jobs log to it
@@ -22,7 +22,7 @@ setup: $(SYSTEM_OK)
 
 $(INSTALLED): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet --disable-pip-version-check -e .
+	$(PY) -m pip install --quiet --disable-pip-version-check -e '.[test]'
 	touch $@
 
 $(SYSTEM_OK): $(INSTALLED) platform/setup_system.sh

@@ -12,6 +12,7 @@ defaults:
 seed: 0
 device: auto               # torch device for the agent: auto (cuda when the job has a GPU) | cpu | cuda
 torch_threads: null        # null: torch's default, or cores // launch.max_parallel with hydra/launcher=parallel
+fused_kernels: auto        # the CPU C kernels (agents/common/fused.py): auto = where they build | on = fail without them | off = torch only
 resume: auto               # auto: skip jobs whose run finished, continue unfinished ones in the same run; never
 demos:                     # demonstrations, for the methods that learn from them (modem, demo3)
   path: demos/${env.name}.h5   # from `python -m platform.demos record env=NAME count=N` (ManiSkill's trajectory format)

@@ -10,24 +10,25 @@ from __future__ import annotations
 
 import functools
 import re
+import shutil
 import sys
-from pathlib import Path
 
-from omegaconf import OmegaConf, open_dict
+from omegaconf import OmegaConf
 
-from platform.schema import GROUPS  # the config groups of conf/
+from agents.common.checkpoint import CheckpointError, check_readable
+from agents.params import DEMO_PARAMS, PARAMS
+from platform import tracking
+from platform.config import (CONF_DIR, UsageError, apply_budget, compose, compose_job, group_options,
+                             job_override_lists, outside_design, plain)
+from platform.demos import DemoError, check as check_demos
+from platform.schema import GROUPS, SchemaError, validate, validate_experiment  # GROUPS: the config groups of conf/
+from platform.sweep import SweepError, check_study
 
-REPO_ROOT = Path(__file__).resolve().parents[1]
-CONF_DIR = REPO_ROOT / "conf"
 # Hydra flags that take the next argv item as their value.
 FLAGS_WITH_VALUE = {"-c", "--cfg", "-p", "--package", "-cn", "--config-name",
                     "-cp", "--config-path", "-cd", "--config-dir", "-i", "--info"}
 INT_RANGE = re.compile(r"^(\d+)-(\d+)$")
 DANGLING_RANGE = re.compile(r"^(\d+-|-|\d+-\D.*)$")  # 0-, -, 0-x
-
-
-class UsageError(Exception):
-    """A bad command line; the message is one line and names the fix."""
 
 
 def split_argv(argv: list[str]) -> tuple[list[str], list[str]]:
@@ -111,14 +112,8 @@ def expand_ranges(overrides: list[str], int_keys: set[str]) -> tuple[list[str], 
 def _int_keys(group_selection: tuple[str, ...]) -> frozenset[str]:
     """The integer keys of the config these group choices compose (cached: a sweep, or the schema
     test's hundreds of command lines, asks again for the same few selections)."""
-    from platform.tracking import flatten
-
-    flat = flatten(OmegaConf.to_container(compose(list(group_selection)), resolve=False))
+    flat = tracking.flatten(OmegaConf.to_container(compose(list(group_selection)), resolve=False))
     return frozenset(k for k, v in flat.items() if isinstance(v, int) and not isinstance(v, bool))
-
-
-def group_options(group: str) -> list[str]:
-    return sorted(p.stem for p in (CONF_DIR / group).glob("*.yaml"))
 
 
 def _check_group_choices(job_overrides: list[str]) -> None:
@@ -131,29 +126,9 @@ def _check_group_choices(job_overrides: list[str]) -> None:
                              f"(files in conf/{key}/)")
 
 
-def compose(overrides: list[str], return_hydra_config: bool = False):
-    from hydra import compose, initialize_config_dir
-    from hydra.core.global_hydra import GlobalHydra
-
-    from platform.launch import register_resolvers
-
-    register_resolvers()
-    GlobalHydra.instance().clear()
-    try:
-        with initialize_config_dir(config_dir=str(CONF_DIR)):
-            return compose(config_name="config", overrides=overrides, return_hydra_config=return_hydra_config)
-    except Exception as exc:  # Hydra's messages are multi-line; keep the first paragraph
-        paragraph = str(exc).strip().split("\n\n")[0] or type(exc).__name__
-        raise UsageError("bad override: " + " ".join(paragraph.split())) from exc
-    finally:
-        GlobalHydra.instance().clear()
-
-
 def declared_matrix(group_selection: list[str], overrides: list[str]) -> list[str]:
     """The sweep an experiment declares (``hydra.sweeper.params``, conf/experiment/), as overrides for
     the keys the command line leaves open: ``seed=0-1`` on the command line beats the experiment's seeds."""
-    from platform.schema import SchemaError, validate_experiment
-
     for item in group_selection:
         key = item.partition("=")[0]
         if key.lstrip("~") == "experiment":
@@ -172,30 +147,7 @@ def declared_matrix(group_selection: list[str], overrides: list[str]) -> list[st
     return [f"{key}={value}" for key, value in params.items() if key not in given]
 
 
-def compose_job(overrides: list[str]):
-    """One job's config as the job sees it (no ``hydra`` node), its group choices and its launcher's values."""
-    from platform.schema import plain
-
-    cfg = compose(overrides, return_hydra_config=True)
-    choices, launcher = dict(cfg.hydra.runtime.choices), plain(cfg.hydra.launcher)
-    with open_dict(cfg):
-        del cfg["hydra"]
-    return cfg, choices, launcher
-
-
-def _job_override_lists(overrides: list[str]) -> list[list[str]]:
-    """All jobs of a basic sweep, each as its list of overrides."""
-    from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
-    from hydra.core.override_parser.overrides_parser import OverridesParser
-
-    parsed = OverridesParser.create().parse_overrides(overrides)
-    jobs = BasicSweeper.split_arguments(parsed, max_batch_size=None)
-    return [job for batch in jobs for job in batch]
-
-
 def _check_checkpoint(path, what: str) -> None:
-    from agents.common.checkpoint import CheckpointError, check_readable
-
     try:
         check_readable(path)
     except CheckpointError as exc:
@@ -204,9 +156,6 @@ def _check_checkpoint(path, what: str) -> None:
 
 def _check_study(job: list[str]) -> None:
     """hydra/sweeper=study: the search space, the storage and the study (platform/sweep.py)."""
-    from platform.schema import plain
-    from platform.sweep import SweepError, check_study
-
     try:
         check_study(plain(compose(job, return_hydra_config=True).hydra.sweeper))
     except SweepError as exc:
@@ -214,52 +163,15 @@ def _check_study(job: list[str]) -> None:
 
 
 def _check_demos(cfg) -> None:
-    from platform.demos import DemoError, check
-
     try:
-        check(cfg)
+        check_demos(cfg)
     except DemoError as exc:
         raise UsageError(f"demos: {exc}") from None
-
-
-def method_lineage(name: str) -> list[str]:
-    """The method and the methods its config builds on (its defaults list), the base first:
-    cgthwm -> ["tdmpc2", "cgthwm"]."""
-    path = CONF_DIR / "method" / f"{name}.yaml"
-    if not path.is_file():
-        raise UsageError(f"method.name={name!r} has no conf/method/{name}.yaml; pick the method with "
-                         f"method=NAME, one of {', '.join(group_options('method'))}")
-    defaults = OmegaConf.load(path).get("defaults", [])
-    bases = [d for d in defaults if isinstance(d, str) and d != "_self_"]
-    return [m for base in bases for m in method_lineage(base)] + [name]
-
-
-def apply_budget(cfg, overrides: list[str] = ()) -> None:
-    """The budget shrinks some method and curriculum values (e.g. SAC's learning_starts), in place.
-    A method gets the budget's values for the methods it builds on too (CG-THWM those of TD-MPC2).
-    A value the command line sets (``overrides``, e.g. ``method.num_elites=32``) beats the budget's."""
-    from platform.schema import SchemaError, validate_budget
-
-    try:
-        validate_budget(cfg.budget, {"budget": cfg.budget.name})
-    except SchemaError as exc:
-        raise UsageError(str(exc)) from None
-    explicit = {item.partition("=")[0].lstrip("+~") for item in overrides}
-
-    def unless_explicit(group: str, values) -> dict:
-        return {k: v for k, v in values.items() if f"{group}.{k}" not in explicit}
-
-    with open_dict(cfg):
-        for name in method_lineage(cfg.method.name):
-            cfg.method = OmegaConf.merge(cfg.method, unless_explicit("method", cfg.budget.method_overrides.get(name, {})))
-        cfg.curriculum = OmegaConf.merge(cfg.curriculum, unless_explicit("curriculum", cfg.budget.curriculum_overrides))
 
 
 def check_job(cfg, choices: dict, launcher=None) -> None:
     """The schema (platform/schema.py) on one composed job, budget applied; each job checks it
     again at its start. ``choices``: the group options (``hydra.runtime.choices``)."""
-    from platform.schema import SchemaError, validate
-
     try:
         validate(cfg, choices, launcher)
     except SchemaError as exc:
@@ -267,8 +179,6 @@ def check_job(cfg, choices: dict, launcher=None) -> None:
 
 
 def _check_launcher(launcher: str) -> None:
-    import shutil
-
     known = group_options("hydra/launcher")
     if launcher not in known:
         raise UsageError(f"unknown hydra/launcher '{launcher}': choose one of {', '.join(known)} "
@@ -296,8 +206,6 @@ def _launcher_choice(overrides: list[str]) -> str:
 
 def _check_resumable(cfg, key: str, runs_by_key: dict) -> str:
     """With resume=auto: 'finished', 'resume' or 'new' for this job; a run that cannot resume stops here."""
-    from platform import tracking
-
     if cfg.resume != "auto":
         return "new"
     previous = tracking.resumable(runs_by_key.get(key, []))
@@ -319,10 +227,6 @@ def preflight(argv: list[str]) -> list[str]:
 
 def _preflight(argv: list[str]) -> tuple[list[str], list]:
     """The argv Hydra should see and the composed config of every job of the command."""
-    from agents.params import DEMO_PARAMS, PARAMS
-    from platform import tracking
-    from platform.launch import outside_design
-
     flags, overrides = split_argv(argv)
     overrides, aliased = expand_aliases(overrides)
     group_selection = [o for o in overrides if o.partition("=")[0].lstrip("+~") in GROUPS
@@ -335,7 +239,7 @@ def _preflight(argv: list[str]) -> tuple[list[str], list]:
         flags = ["--multirun"] + flags
 
     try:
-        jobs = _job_override_lists(overrides)
+        jobs = job_override_lists(overrides)
     except Exception:  # sweep syntax of another sweeper (e.g. Optuna's interval()): check defaults
         jobs = [[o for o in overrides if "(" not in o]]
     checked_uris, configs = set(), []
@@ -382,9 +286,6 @@ def _preflight(argv: list[str]) -> tuple[list[str], list]:
 def run_preflight_or_exit(argv: list[str]) -> tuple[list[str], list[tuple[str, str]]]:
     """The checked argv, and the MLflow parent runs (uri, run id) opened for a multirun of it: one
     per experiment its jobs log to, found by ``tracking.multirun_key``, which every job is given."""
-    from platform import tracking
-    from platform.launch import outside_design
-
     try:
         argv, configs = _preflight(argv)
         runs = [cfg for cfg in configs if not outside_design(cfg)]  # the others end at once, without a run

@@ -8,7 +8,8 @@ import argparse
 import time
 from pathlib import Path
 
-REPO_ROOT = Path(__file__).resolve().parents[1]
+from platform.config import REPO_ROOT
+
 DEFAULT_PATH = REPO_ROOT / "reports" / "dataset" / "complex_peg_hole.parquet"
 # The dataset card (README.md by hand, the figures from `card`): logged with every ComplexPeg-Hole run.
 CARD_FILES = [DEFAULT_PATH.parent / name for name in ("README.md", "coverage.png", "contact_sheet.png")]

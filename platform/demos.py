@@ -21,8 +21,12 @@ import time
 from pathlib import Path
 
 import numpy as np
+from omegaconf import OmegaConf
 
 from agents.common.demos import DemoError, read_meta
+from platform.config import UsageError, compose
+from platform.tasks import TOY_ENVS, make_env
+from platform.tasks.maniskill import maniskill_kwargs
 
 # env id -> its scripted expert: a class built on the env, with reset() and act() -> action
 EXPERTS = {"PegInsertionSide-v1": "platform.tasks.expert:PegExpert",
@@ -129,9 +133,6 @@ def _write_group(group, key: str, value) -> None:
 def record(cfg, count: int, out: Path, seed: int) -> dict:
     """Records ``count`` successful expert episodes to ``out`` (.h5 and .json); returns a summary."""
     import h5py
-    from omegaconf import OmegaConf
-
-    from platform.tasks import TOY_ENVS, make_env
 
     maniskill = cfg.env.id not in TOY_ENVS
     env = make_env(cfg.env)
@@ -161,8 +162,6 @@ def record(cfg, count: int, out: Path, seed: int) -> dict:
                                   "control_mode": cfg.env.get("control_mode"), "elapsed_steps": len(episode["actions"]),
                                   "reset_kwargs": {"seed": episode_seed, "options": {}}, "success": True})
     if maniskill:
-        from platform.tasks.maniskill import maniskill_kwargs
-
         env_id, env_kwargs = maniskill_kwargs(cfg.env)
         env_kwargs.pop("max_episode_steps")
     else:
@@ -181,8 +180,6 @@ def record(cfg, count: int, out: Path, seed: int) -> dict:
 
 
 def main(argv: list[str]) -> None:
-    from platform.cli import UsageError, compose
-
     if not argv or argv[0] != "record":
         raise SystemExit("usage: python -m platform.demos record env=NAME count=N [seed=S] [out=PATH] [key=value ...]")
     special, overrides = {}, []

@@ -11,9 +11,6 @@ from __future__ import annotations
 import os
 import signal
 
-from omegaconf import OmegaConf
-
-REPO_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PARALLEL_LAUNCHERS = ("parallel",)     # jobs share this machine's cores
 STOP_SIGNALS = (signal.SIGTERM, signal.SIGUSR2)
 
@@ -36,42 +33,9 @@ def parallelism(launcher: str, max_parallel: int | None, torch_threads: int | No
     return max_parallel, torch_threads
 
 
-def _sweep_batch(launcher: str, max_parallel, torch_threads):
+def sweep_batch(launcher: str, max_parallel, torch_threads):
     """Hydra's sweeper launches this many jobs at a time; null: all at once (the launcher queues)."""
     return parallelism(launcher, max_parallel, torch_threads)[0] if launcher in PARALLEL_LAUNCHERS else None
-
-
-def experiment_pairs(experiment) -> list[tuple[str, str]]:
-    """The (method, ablation) pairs an experiment declares, in its order: its ablations for each
-    method, or the method's own list in ``ablations_of`` (a baseline without the curriculum ablation)."""
-    per_method = experiment.get("ablations_of") or {}
-    return [(m, a) for m in experiment.methods for a in per_method.get(m, experiment.ablations)]
-
-
-def outside_design(cfg) -> bool:
-    """True for a job of an experiment's sweep (methods x ablations) that its design leaves out."""
-    experiment = cfg.get("experiment")
-    return experiment is not None and (cfg.method.name, cfg.ablation.name) not in experiment_pairs(experiment)
-
-
-def experiment_matrix(experiment) -> dict[str, str]:
-    """An experiment's jobs (conf/experiment/) as Hydra sweep parameters: its methods, its ablations,
-    seeds 0..seeds-1. A sweep is a product: the jobs of pairs outside ``experiment_pairs`` start, log
-    nothing and end (``outside_design``)."""
-    methods = list(experiment.methods)
-    ablations = list(dict.fromkeys(a for _, a in experiment_pairs(experiment)))
-    return {"method": ",".join(methods), "ablation": ",".join(ablations),
-            "seed": ",".join(str(s) for s in range(experiment.seeds))}
-
-
-def register_resolvers() -> None:
-    """``${sweep_batch:...}`` (conf/config.yaml), ``${experiment_matrix:...}`` (conf/experiment/),
-    ``${if_null:value,default}`` and ``${repo_root:}`` (conf/hydra/launcher/slurm.yaml)."""
-    if not OmegaConf.has_resolver("sweep_batch"):
-        OmegaConf.register_resolver("sweep_batch", _sweep_batch)
-        OmegaConf.register_resolver("experiment_matrix", experiment_matrix)
-        OmegaConf.register_resolver("if_null", lambda value, default: default if value is None else value)
-        OmegaConf.register_resolver("repo_root", lambda: REPO_ROOT)
 
 
 class StopRequest:

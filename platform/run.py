@@ -20,11 +20,13 @@ from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf, open_dict
 
 import agents
-from platform import cli, launch, sweep, tracking
+from agents.common import fused
+from agents.common.allocator import keep_freed_memory
+from platform import cli, config, launch, sweep, tracking
 from platform.loop import train
 
 log = logging.getLogger("platform.run")
-launch.register_resolvers()
+config.register_resolvers()
 Plugins.instance().register(sweep.StudySweeper)  # hydra/sweeper=study, without a hydra_plugins package
 
 
@@ -57,20 +59,22 @@ def _log_traceback() -> str:
 def main(cfg: DictConfig) -> float:
     hydra_cfg = HydraConfig.get()
     launcher = hydra_cfg.runtime.choices.get("hydra/launcher", "basic")
-    if launch.outside_design(cfg):
+    if config.outside_design(cfg):
         log.info("%s with ablation %s is not in experiment %s's design: nothing to run", cfg.method.name,
                  cfg.ablation.name, cfg.experiment.name)
         return float("nan")
-    cli.apply_budget(cfg, hydra_cfg.overrides.task)
+    config.apply_budget(cfg, hydra_cfg.overrides.task)
     cli.check_job(cfg, hydra_cfg.runtime.choices)  # a job started without the preflight (a requeued one) too
     _, threads = launch.parallelism(launcher, cfg.launch.max_parallel, cfg.torch_threads)
     import torch
 
-    from agents.common.allocator import keep_freed_memory
-
     if threads:
         torch.set_num_threads(threads)
     keep_freed_memory()
+    try:
+        fused.configure(cfg.fused_kernels)
+    except fused.KernelsUnavailable as error:
+        raise config.UsageError(str(error)) from None
     commit = tracking.git_commit()
     key = tracking.run_key(cfg, commit)
     cfg.device = _device(cfg.device)

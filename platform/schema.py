@@ -8,17 +8,16 @@ the first violation into one line that names the key, the value, what is allowed
 """
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Annotated, Literal, Union
 
-from omegaconf import DictConfig, ListConfig, OmegaConf
+from omegaconf import OmegaConf
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, model_validator
 
-from agents.params import PARAMS, Discount, Fraction, NonNegative, NonNegativeInt, Positive, PositiveInt
-from platform.curriculum import BUCKETS, CURRICULUM_ENVS, Curriculum as CurriculumLogic, curriculum_enabled
-from platform.report.style import METHODS as METHOD_STYLES
+from agents import AGENTS
+from agents.params import Discount, Fraction, NonNegative, NonNegativeInt, PARAMS, Positive, PositiveInt
+from platform.config import CONF_DIR, group_options, plain
+from platform.curriculum import BUCKETS, Curriculum as CurriculumLogic, CURRICULUM_ENVS, curriculum_enabled
 
-CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
 GROUPS = ("method", "env", "curriculum", "ablation", "budget", "tracking", "experiment")
 LOCAL_LAUNCHERS = ("local", "parallel")  # jobs run on this machine: its devices are theirs
 
@@ -165,7 +164,7 @@ class Experiment(Group):
     name: Annotated[str, Field(min_length=1)]
     figure: str
     title: str
-    methods: Annotated[list[Literal[tuple(METHOD_STYLES)]], Field(min_length=1)]
+    methods: Annotated[list[Literal[AGENTS]], Field(min_length=1)]
     ablations: Annotated[list[str], Field(min_length=1)]
     ablations_of: dict[str, Annotated[list[str], Field(min_length=1)]] = {}  # per method, instead of ablations
     seeds: PositiveInt
@@ -173,7 +172,7 @@ class Experiment(Group):
 
     @model_validator(mode="after")
     def _consistent(self):
-        known = sorted(p.stem for p in (CONF_DIR / "ablation").glob("*.yaml"))
+        known = group_options("ablation")
         strays = [m for m in self.ablations_of if m not in self.methods]
         if strays:
             raise ValueError(f"experiment.ablations_of: {', '.join(strays)} not in experiment.methods")
@@ -281,6 +280,7 @@ class Job(Group):
     seed: NonNegativeInt
     device: Annotated[str, Field(pattern=r"^(auto|cpu|cuda(:\d+)?)$")]
     torch_threads: PositiveInt | None
+    fused_kernels: Literal["auto", "on", "off"]
     resume: Literal["auto", "never"]
     demos: Demos
     checkpoint: Checkpoint
@@ -305,22 +305,6 @@ class Job(Group):
                 raise ValueError(f"device={self.device} but this machine has no CUDA device; use device=auto "
                                  "(the GPU where a job has one) or device=cpu")
         return self
-
-
-def plain(node):
-    """The config as plain values, interpolations resolved where they can be outside a job
-    (``${hydra:...}`` stays as written)."""
-    if isinstance(node, DictConfig):
-        out = {}
-        for key in node:
-            try:
-                out[key] = plain(node[key])
-            except Exception:  # an interpolation that only a running job can resolve
-                out[key] = OmegaConf.to_container(node, resolve=False)[key]
-        return out
-    if isinstance(node, ListConfig):
-        return [plain(item) for item in node]
-    return node
 
 
 def defining_file(key: str, choices: dict) -> str:
@@ -380,7 +364,7 @@ def validate_experiment(experiment, choices: dict) -> None:
 
 def validate(cfg, choices: dict, launcher_cfg=None) -> None:
     """Raises SchemaError (one line) unless the job config ``cfg`` (budget applied, no ``hydra``
-    node) and the launcher's values (plain, as ``cli.compose_job`` gives them) satisfy the schema."""
+    node) and the launcher's values (plain, as ``config.compose_job`` gives them) satisfy the schema."""
     launcher = choices.get("hydra/launcher")
     try:
         Job.model_validate(plain(cfg), context={"launcher": launcher})

@@ -28,7 +28,7 @@ if sapien_has_device; then
 fi
 if [ "$(id -u)" -ne 0 ] || ! command -v apt-get >/dev/null; then
   echo "setup_system: SAPIEN finds no Vulkan device, and installing Mesa's lavapipe needs root and" \
-       "apt-get; see 'Without root' in README.md" >&2
+       "apt-get; see 'Without root' in docs/install.md" >&2
   exit 1
 fi
 

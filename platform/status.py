@@ -18,7 +18,10 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from omegaconf import OmegaConf
+
 from platform import tracking
+from platform.config import apply_budget, compose, job_override_lists
 
 
 @dataclass
@@ -92,10 +95,6 @@ def experiment_cells(client, experiment) -> list[Cell]:
 
 def sweep_cells(sweep_dir: Path, uri: str | None) -> list[Cell]:
     """Every job the sweep declares, matched to the newest run launched with the same overrides."""
-    from omegaconf import OmegaConf
-
-    from platform.cli import _job_override_lists, apply_budget, compose
-
     declared = sweep_dir / "multirun.yaml"
     if not declared.is_file():
         raise SystemExit(f"error: {declared} not found; pass the sweep directory Hydra printed "
@@ -104,7 +103,7 @@ def sweep_cells(sweep_dir: Path, uri: str | None) -> list[Cell]:
     # Keys the sweep varies besides the matrix's own axes: each value gets a row of its own.
     swept = {o.partition("=")[0] for o in task_overrides if "," in o.partition("=")[2]} - MATRIX_KEYS
     cells, runs_by_experiment = [], {}
-    for job in _job_override_lists(task_overrides):
+    for job in job_override_lists(task_overrides):
         cfg = compose(job)
         apply_budget(cfg, job)
         where = (tracking.resolve_uri(uri or cfg.tracking.uri), cfg.tracking.experiment)

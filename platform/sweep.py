@@ -22,14 +22,17 @@ import logging
 import math
 import sys
 import tempfile
+import warnings
 from pathlib import Path
 
 from hydra.plugins.sweeper import Sweeper
 from omegaconf import OmegaConf
 
-ROOT = Path(__file__).resolve().parents[1]
-SWEEPS_DIR = ROOT / "sweeps"
-TUNED_DIR = ROOT / "conf" / "method" / "tuned"
+from agents.params import PARAMS
+from platform import tracking
+from platform.config import CONF_DIR, SWEEPS_DIR
+
+TUNED_DIR = CONF_DIR / "method" / "tuned"
 log = logging.getLogger(__name__)
 
 
@@ -44,8 +47,6 @@ def space_path(method: str) -> Path:
 def load_space(method: str) -> dict[str, str]:
     """sweeps/<method>.yaml as {override key: sweep expression}, its keys checked against the method's
     parameters (agents/params.py)."""
-    from agents.params import PARAMS
-
     path = space_path(method)
     if not path.is_file():
         known = ", ".join(sorted(p.stem for p in SWEEPS_DIR.glob("*.yaml")))
@@ -225,8 +226,6 @@ class StudySweeper(Sweeper):
 
     def _parent_run(self) -> str:
         """The study's MLflow run: found by its tag when the study continues, else created."""
-        from platform import tracking
-
         uri = tracking.resolve_uri(self.config.tracking.uri)
         client = tracking.open_client(uri)
         experiment_id = tracking.experiment_id(client, self.config.tracking.experiment, uri)
@@ -238,16 +237,12 @@ class StudySweeper(Sweeper):
             "env": self.config.env.name, "space": f"sweeps/{self.space}.yaml"}).info.run_id
 
     def _summarise(self, study, parent: str) -> None:
-        import warnings
-
         import matplotlib
 
         matplotlib.use("Agg")
         import optuna.visualization.matplotlib as plots
         from optuna.exceptions import ExperimentalWarning
         from optuna.trial import TrialState
-
-        from platform import tracking
 
         client = tracking.open_client(self.config.tracking.uri)
         best = study.best_trial

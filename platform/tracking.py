@@ -21,7 +21,10 @@ import urllib.error
 import urllib.request
 from pathlib import Path
 
-REPO_ROOT = Path(__file__).resolve().parents[1]
+from omegaconf import OmegaConf
+
+from platform.config import REPO_ROOT
+
 EMBEDDED_DIR = REPO_ROOT / "mlruns"
 EMBEDDED_URI = f"sqlite:///{EMBEDDED_DIR / 'mlflow.db'}"
 MAX_METRICS_PER_BATCH = 1000  # MLflow's limits for one log_batch call
@@ -30,7 +33,7 @@ MAX_TAGS_PER_BATCH = 100
 # Config keys that do not change what a job computes: where it logs, checkpoints and launches.
 # trial: a killed study trial, asked again with its parameters, continues its own run
 NOT_IDENTITY = ("tracking", "checkpoint.path", "checkpoint.every", "resume", "launch", "torch_threads", "device",
-                "trial")
+                "trial", "fused_kernels")  # fused_kernels: the two paths agree to ~1e-5
 
 
 JOB_RUNS = "tags.run_key != ''"  # a filter for the runs of jobs: not a multirun's or a study's parent
@@ -72,12 +75,12 @@ def check_reachable(uri: str) -> None:
 def open_client(uri: str):
     """An MlflowClient whose store exists. Creating a sqlite store (MLflow's schema migrations) is
     serialised with a file lock, so jobs started at once on a fresh store do not race."""
-    import fcntl
-
     from mlflow.tracking import MlflowClient
 
     if not uri.startswith("sqlite:///"):
         return MlflowClient(tracking_uri=uri)
+    import fcntl  # POSIX only: imported where a sqlite store is opened, not at import
+
     with open(Path(uri[len("sqlite:///"):]).with_suffix(".lock"), "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes
         client = MlflowClient(tracking_uri=uri)
@@ -137,8 +140,6 @@ def _is_identity(key: str) -> bool:
 
 def run_key(cfg, commit: str) -> str:
     """The run's identity: what it computes (its config, minus NOT_IDENTITY) and the code's commit."""
-    from omegaconf import OmegaConf
-
     identity = {}
     for key in flatten(OmegaConf.to_container(cfg, resolve=False)):
         if _is_identity(key):
@@ -201,8 +202,6 @@ PARENT_TAGS = {"method": "method.name", "env": "env.name", "ablation": "ablation
 
 
 def _values(configs: list, field: str) -> str:
-    from omegaconf import OmegaConf
-
     return ",".join(sorted({str(OmegaConf.select(c, field)) for c in configs}))
 
 

@@ -15,8 +15,8 @@ STEPS = 8  # a short episode: rendering costs ~0.2-0.4 s a frame on lavapipe
 def test_a_peg_insertion_video_shows_the_scene_and_the_force_it_felt(tmp_path):
     import imageio.v2 as imageio
 
-    from platform.cli import compose
-    from platform.report.video import PANEL_WIDTH, EpisodeVideo
+    from platform.config import compose
+    from platform.diagnostics.video import PANEL_WIDTH, EpisodeVideo
     from platform.tasks import make_env
     from platform.tasks.maniskill import RENDER_SIZE
 

@@ -18,7 +18,7 @@ ACTIONS = gym.spaces.Box(-1.0, 1.0, (7,), np.float32)
 
 
 def params(**overrides) -> dict:
-    from platform.cli import compose
+    from platform.config import compose
 
     cfg = compose(["method=cgthwm"])
     return OmegaConf.to_container(cfg.method, resolve=False) | dict(
@@ -74,7 +74,7 @@ def test_one_frame_changes_the_latent_only_with_haptics():
 def test_the_matched_haptic_ablation_keeps_the_network_and_only_zeroes_the_signal():
     """ablation=haptic (the default one) changes the input, not the capacity: the same parameters, a
     window of zeros; ablation=haptic_removed drops the key and with it g and the gate."""
-    from platform.cli import compose
+    from platform.config import compose
     from platform.tasks import make_env
 
     def agent_for(ablation):

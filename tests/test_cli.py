@@ -2,7 +2,8 @@
 import pytest
 from mlflow.tracking import MlflowClient
 
-from platform.cli import UsageError, expand_aliases, expand_ranges, split_argv
+from platform.config import UsageError
+from platform.cli import expand_aliases, expand_ranges, split_argv
 from tests.helpers import run_platform, sqlite_uri
 
 
@@ -106,7 +107,7 @@ def test_the_slurm_launcher_without_sbatch_stops_before_any_job(store_with_one_r
 
 def test_an_unfinished_run_with_a_corrupt_checkpoint_stops_before_any_job(store_with_one_run, tmp_path):
     from platform import tracking
-    from platform.cli import apply_budget, compose
+    from platform.config import apply_budget, compose
 
     uri, client = store_with_one_run
     overrides = ["method=sac", "budget=smoke", f"tracking.uri={uri}"]
@@ -127,7 +128,7 @@ def test_an_unfinished_run_with_a_corrupt_checkpoint_stops_before_any_job(store_
 
 
 def test_cgthwm_gets_the_budget_values_of_tdmpc2_which_it_builds_on():
-    from platform.cli import apply_budget, compose, method_lineage
+    from platform.config import apply_budget, compose, method_lineage
 
     assert method_lineage("cgthwm") == ["tdmpc2", "cgthwm"] and method_lineage("sac") == ["sac"]
     for budget in ("smoke", "toy", "cpu_hour"):

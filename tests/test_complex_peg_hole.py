@@ -169,7 +169,7 @@ def test_unknown_tier_is_rejected():
 
 
 def test_task_through_the_platform_interface():
-    from platform.cli import compose
+    from platform.config import compose
     from platform.tasks import make_env
 
     env = make_env(compose(["env=complex_peg_hole", "env.task_kwargs.tier=hard",
@@ -184,7 +184,7 @@ def test_task_through_the_platform_interface():
 
 
 def test_annotations_reach_info_always_and_the_observation_only_when_configured():
-    from platform.cli import compose
+    from platform.config import compose
     from platform.tasks import make_env
     from platform.tasks.complex_peg_hole.dataset import annotation_vector
 
@@ -239,10 +239,10 @@ def test_dataset_card_renders_every_tier(tmp_path):
 
 
 def test_evaluation_reports_each_tier_on_the_same_objects_and_poses_in_every_env():
-    """Per-tier evaluation (platform/loop.py): each tier's episodes reset from fixed seeds to the same
+    """Per-tier evaluation (platform/evaluation.py): each tier's episodes reset from fixed seeds to the same
     object and initial state in any env instance; the overall value is the share-weighted mean."""
-    from platform.cli import compose
-    from platform.loop import evaluate
+    from platform.config import compose
+    from platform.evaluation import evaluate
     from platform.tasks import make_env
 
     class StandStill:

@@ -260,7 +260,7 @@ def test_reset_options_for_each_env():
     (["env=point_mass_haptic"], False),                    # no axes to schedule
 ])
 def test_who_gets_the_curriculum(overrides, enabled):
-    from platform.cli import compose
+    from platform.config import compose
     from platform.curriculum import curriculum_enabled
 
     assert curriculum_enabled(compose(overrides)) is enabled
@@ -276,7 +276,7 @@ def test_every_replay_agent_trains_on_stage_mixed_batches(name):
              "cgthwm": dict(model_size=1, num_samples=32, num_elites=4, num_pi_trajs=2, iterations=1, haptic_dim=16),
              "tdmpc": dict(num_samples=32, num_elites=4, iterations=1),
              "sac": dict(learning_starts=10)}[name]
-    from platform.cli import compose
+    from platform.config import compose
 
     params = OmegaConf.to_container(compose([f"method={name}"]).method, resolve=True) | small | (
         {} if name == "sac" else dict(seed_steps=10, batch_size=200))
@@ -315,7 +315,7 @@ def _planar_offsets(env, seed=None, options=None) -> np.ndarray:
 
 
 def test_reset_options_set_perturbation_interval_and_tier_in_the_simulator():
-    from platform.cli import compose
+    from platform.config import compose
     from platform.tasks import make_env
 
     env = make_env(compose(["env=peg_insertion_side", "env.haptics.enabled=false"]).env)

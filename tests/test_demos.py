@@ -9,7 +9,8 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from platform.cli import UsageError, apply_budget, compose, preflight
+from platform.config import UsageError, apply_budget, compose
+from platform.cli import preflight
 from tests.helpers import run_platform, sqlite_uri
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from agents import AGENTS
-from platform import cli
+from platform import cli, config
 from platform.report.style import METHODS
 from tests.helpers import sqlite_uri
 
@@ -17,7 +17,7 @@ def uri(tmp_path):
 
 def jobs(argv: list[str]) -> tuple[list[str], list[list[str]]]:
     flags, overrides = cli.split_argv(cli.preflight(argv))
-    return flags, cli._job_override_lists(overrides)
+    return flags, config.job_override_lists(overrides)
 
 
 def values(job_list, key: str) -> set[str]:
@@ -42,31 +42,28 @@ def demo_meta(tmp_path, env_cfg) -> str:
 
 def test_fig4_launches_the_seven_methods_for_five_seeds(uri, tmp_path):
     argv = ["+experiment=fig4_complex_peg_hole", "budget=smoke", f"tracking.uri={uri}"]
-    with pytest.raises(cli.UsageError, match="demos: .* does not exist; record it with"):
+    with pytest.raises(config.UsageError, match="demos: .* does not exist; record it with"):
         cli.preflight(argv + [f"demos.path={tmp_path / 'none.h5'}"])  # DEMO³ and MoDem need demos of this env
-    argv.append(f"demos.path={demo_meta(tmp_path, cli.compose(argv[:1]).env)}")
+    argv.append(f"demos.path={demo_meta(tmp_path, config.compose(argv[:1]).env)}")
     flags, job_list = jobs(argv)
     assert "--multirun" in flags
     assert values(job_list, "method") == set(AGENTS) == {"cgthwm", "tdmpc2", "demo3", "modem", "tdmpc", "sac", "ppo"}
     assert values(job_list, "seed") == {"0", "1", "2", "3", "4"} and len(job_list) == 35
-    cfg, _, _ = cli.compose_job(job_list[0])
+    cfg, _, _ = config.compose_job(job_list[0])
     assert cfg.env.id == "ComplexPegHole-v1" and cfg.budget.name == "smoke"  # the command line's budget wins
     assert cfg.tracking.experiment == "fig4_complex_peg_hole" and "modem" in cfg.experiment.methods
 
 
-@pytest.mark.parametrize("name, ablations", [
-    ("fig6_ablations", {"none", "haptic", "curriculum", "window_1"}),
-    ("fig7_windows", {"window_1", "window_2", "window_4", "window_6", "window_10"}),
-])
-def test_ablation_figures_sweep_cgthwm_variants(uri, name, ablations):
-    _, job_list = jobs([f"+experiment={name}", "budget=smoke", f"tracking.uri={uri}"])
-    assert values(job_list, "method") == {"cgthwm"} and values(job_list, "ablation") == ablations
-    assert len(job_list) == 5 * len(ablations)
-
-
-def test_fig5_runs_one_million_steps_on_peg_insertion_side(uri):
-    cfg = cli.compose(["+experiment=fig5_peg_insertion_side"])
-    assert cfg.env.id == "PegInsertionSide-v1" and cfg.budget.total_steps == 1_000_000
+@pytest.mark.parametrize("name", config.group_options("experiment"))
+def test_an_experiments_jobs_are_its_declared_pairs_times_its_seeds(name):
+    """The sweep derived from an experiment (a product of methods, ablations and seeds) runs each
+    declared (method, ablation) pair with each seed exactly once; its other jobs lie outside the design."""
+    selection = [f"+experiment={name}", "budget=smoke"]
+    configs = [config.compose_job(job)[0]
+               for job in config.job_override_lists(selection + cli.declared_matrix(selection, selection))]
+    experiment = configs[0].experiment
+    ran = sorted((c.method.name, c.ablation.name, c.seed) for c in configs if not config.outside_design(c))
+    assert ran == sorted((m, a, s) for m, a in config.experiment_pairs(experiment) for s in range(experiment.seeds))
 
 
 def test_the_command_line_narrows_the_declared_matrix(uri):
@@ -87,33 +84,33 @@ def test_the_command_line_narrows_the_declared_matrix(uri):
     (["+experiment=cpu_claims", "experiment.methods=[cgthwm,sac]"], "tdmpc2, tdmpc, modem, demo3, ppo not in experiment.methods"),
 ])
 def test_bad_experiments_stop_in_the_preflight(uri, argv, message):
-    with pytest.raises(cli.UsageError, match=message.replace("+", r"\+").replace("[", r"\[")):
+    with pytest.raises(config.UsageError, match=message.replace("+", r"\+").replace("[", r"\[")):
         cli.preflight(argv + [f"tracking.uri={uri}"])
 
 
 def test_every_method_has_a_style_and_every_declared_method_is_in_the_roster():
     assert set(AGENTS) <= set(METHODS)
-    for name in cli.group_options("experiment"):
-        assert set(cli.compose([f"+experiment={name}"]).experiment.methods) <= set(METHODS)
+    for name in config.group_options("experiment"):
+        assert set(config.compose([f"+experiment={name}"]).experiment.methods) <= set(METHODS)
 
 
 def test_the_users_own_ablation_sweep_is_unchanged(uri):
     flags, job_list = jobs(["-m", "ablation=haptic,curriculum", "seed=0-4", f"tracking.uri={uri}"])
     assert len(job_list) == 10 and values(job_list, "ablation") == {"haptic", "curriculum"}
-    cfg, _, _ = cli.compose_job(job_list[0])
+    cfg, _, _ = config.compose_job(job_list[0])
     assert "experiment" not in cfg and cfg.tracking.experiment == "peg_insertion_side"
 
 
 def test_cpu_claims_runs_every_method_and_the_claim_variants_and_its_jobs_outside_the_design_log_nothing(uri, tmp_path):
     import mlflow
 
-    from platform.launch import outside_design
+    from platform.config import outside_design
     from platform.report.data import declared_design
     from tests.helpers import run_platform
 
     # The first sitting: the claim variants, 5 seeds (the README's command).
     _, job_list = jobs(["+experiment=cpu_claims", "method=cgthwm,tdmpc2,sac", "budget=smoke", f"tracking.uri={uri}"])
-    configs = [cli.compose_job(job)[0] for job in job_list]
+    configs = [config.compose_job(job)[0] for job in job_list]
     inside = {(c.method.name, c.ablation.name) for c in configs if not outside_design(c)}
     assert inside == {("cgthwm", "none"), ("cgthwm", "haptic"), ("cgthwm", "curriculum"), ("tdmpc2", "none"),
                       ("sac", "none")}
@@ -127,7 +124,7 @@ def test_cpu_claims_runs_every_method_and_the_claim_variants_and_its_jobs_outsid
         "haptics help", "CG-THWM (ours), full method", "CG-THWM (ours), w/o haptics")
     # The second sitting: demonstrations recorded with the haptics on serve MoDem's and DEMO³'s own jobs;
     # their zeroed-haptics jobs lie outside the design, so their demos are not asked for.
-    demos = demo_meta(tmp_path, cli.compose(["+experiment=cpu_claims"]).env)
+    demos = demo_meta(tmp_path, config.compose(["+experiment=cpu_claims"]).env)
     second = cli.preflight(["+experiment=cpu_claims", "method=tdmpc,modem,demo3,ppo", "seed=0-2", "budget=smoke",
                             f"demos.path={demos}", f"tracking.uri={uri}"])
     assert "method=tdmpc,modem,demo3,ppo" in second

@@ -7,7 +7,7 @@ import pytest
 
 from platform.bench.scenarios import (apply_force_at_tcp, contact_force, grasp_peg, haptic_env, link, peg_mass,
                                       place_wall_ahead, sine_motion, tcp_rotation)
-from platform.cli import compose
+from platform.config import compose
 from platform.tasks import make_env, make_vector_env
 
 # Each wrench source and observer method, as config overrides.

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from platform.cli import compose
+from platform.config import compose
 from platform.tasks import make_env
 from platform.tasks.complex_peg_hole.insertion import FEATURES
 from platform.tasks.complex_peg_hole.insertion_expert import Hover, InsertionExpert
@@ -125,7 +125,7 @@ def _returns(env, policy, tier: str, seeds) -> np.ndarray:
 
 def test_the_reward_orders_the_expert_above_hovering_above_holding_still(env):
     """On fixed easy seeds: inserting must pay clearly more than lining up, and lining up more than
-    doing nothing (gate 1's ratios: README "CPU tier")."""
+    doing nothing (gate 1's ratios: docs/cpu_tier.md "Gates")."""
     seeds = range(100, 104)
     expert = _returns(env, ScriptedPolicy(InsertionExpert(env)), "easy", seeds)
     hover = _returns(env, ScriptedPolicy(Hover(env)), "easy", seeds)

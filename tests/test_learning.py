@@ -28,8 +28,8 @@ def toy_runs(tmp_path_factory):
 
 def random_policy_return(episodes: int = 10) -> float:
     from platform.tasks.reference import FixedPolicy
-    from platform.cli import compose
-    from platform.loop import evaluate
+    from platform.config import compose
+    from platform.evaluation import evaluate
     from platform.tasks import make_env
 
     cfg = compose(["env=point_mass"])

@@ -18,7 +18,7 @@ DEMO_METHODS = ("modem", "demo3")
 def sparse_runs(tmp_path_factory):
     """TD-MPC2, MoDem and DEMO³ on the sparse toy (reward 1 at the goal, else 0), 4,000 steps, one
     evaluation of 30 episodes at the end; MoDem and DEMO³ from 10 expert demos, TD-MPC2 without."""
-    from platform.cli import compose
+    from platform.config import compose
     from platform.demos import record
 
     tmp = tmp_path_factory.mktemp("sparse")
@@ -57,7 +57,7 @@ def test_demonstrations_seed_the_replay_with_successes_that_random_seeding_does_
 
 
 # How much more often than TD-MPC2 each planner must reach the goal at 4,000 steps, over 30 evaluation
-# episodes (MoDem: the mean of its two seeds). Measured (README, Demonstrations): MoDem 0.23 / 0.63 /
+# episodes (MoDem: the mean of its two seeds). Measured (docs/methods.md, "Demonstrations on the toy, measured"): MoDem 0.23 / 0.63 /
 # 0.43 / 0.33 on seeds 0-3 (so 0.43 and 0.38 for the seed pairs), DEMO³ 0.7-1.0, TD-MPC2 0.03-0.13.
 MARGINS = {"modem": 0.2, "demo3": 0.3}
 

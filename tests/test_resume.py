@@ -93,7 +93,7 @@ def test_reopening_a_run_drops_points_it_already_holds_and_resume_never_starts_a
 
 def test_the_run_key_changes_with_what_a_job_computes_only():
     from platform import tracking
-    from platform.cli import apply_budget, compose
+    from platform.config import apply_budget, compose
 
     def key(*overrides, commit="abc"):
         cfg = compose(list(overrides))

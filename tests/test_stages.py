@@ -3,7 +3,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from platform.cli import compose
+from platform.config import compose
 
 COMMON = dict(obs_mode="state", control_mode="pd_ee_delta_pose", sim_backend="physx_cpu", render_backend="cpu",
               finger_coupling="drives")

@@ -5,13 +5,13 @@ import sys
 import yaml
 
 from platform import tracking
-from platform.cli import _job_override_lists
+from platform.config import job_override_lists
 from tests.helpers import ROOT, sqlite_uri
 
 
 def _job(uri, method, seed, status, metrics=(), tags=None, extra=()):
     # As Hydra hands a job its overrides (and the platform tags the run with them): ':' escaped.
-    (overrides,) = _job_override_lists([f"method={method}", f"seed={seed}", "budget=smoke", *extra,
+    (overrides,) = job_override_lists([f"method={method}", f"seed={seed}", "budget=smoke", *extra,
                                         f"tracking.uri={uri}"])
     run = tracking.Run(uri, "peg_insertion_side", f"{method}-s{seed}",
                        {"method": method, "seed": seed, "ablation": "none", "total_steps": 300,

@@ -3,7 +3,7 @@ it, then headless Chromium on the runs page (the parent and both children, by na
 run page (its description, metric charts) and its evaluation video, which the browser loads and
 whose length it reports. The server is stopped at the end and its port closed.
 
-``CGTHWM_UI_SCREENSHOTS=reports/ui`` also keeps the screenshots there (they are in the README)."""
+``CGTHWM_UI_SCREENSHOTS=reports/ui`` also keeps the screenshots there (docs/tracking.md shows them)."""
 from __future__ import annotations
 
 import asyncio

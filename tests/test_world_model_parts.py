@@ -479,7 +479,7 @@ def test_the_compiled_path_plans_and_updates_like_the_eager_one():
 
 def test_the_values_tdmpc2_derives_are_filled_in_before_they_are_logged():
     from agents import resolved_params
-    from platform.cli import apply_budget, compose
+    from platform.config import apply_budget, compose
 
     cfg = compose(["method=cgthwm", "budget=smoke"])
     apply_budget(cfg)

@@ -11,62 +11,165 @@ CPU with the system C compiler (``$CC``, else ``cc``; well under a second) into
 already loaded, so it runs on torch's threads. Where it cannot run (no compiler, a GPU tensor,
 float64) the torch ops run instead. Compiled graphs call them as operators (``_INFERENCE``, and the
 custom operators with a backward for the update's losses).
+
+Whether they run is the config's ``fused_kernels`` (``configure``, once per job): ``auto`` uses them
+where they build, ``on`` refuses to run without them, ``off`` runs the torch ops only. A process that
+never calls ``configure`` (tests, benchmarks) is ``auto``. Nothing here asks the system anything at
+import: the compiler, the CPU and the build are looked at on the first forward (or ``configure``).
 """
 from __future__ import annotations
 
 import ctypes
 import functools
 import hashlib
+import importlib.util
+import logging
 import os
+import shlex
 import subprocess
+import sys
+import sysconfig
 import tempfile
 import warnings
 from pathlib import Path
 
 import torch
 
+log = logging.getLogger(__name__)
+
 SOURCE = Path(__file__).with_name("fused.c")
-FLAGS = ["-O3", "-march=native", "-fno-math-errno", "-fopenmp", "-shared", "-fPIC"]
-# gcc tunes its Intel AVX-512 targets for 256-bit vectors; MKL's products already run 512-bit ones, so
-# the kernels lose no clock speed to them: 0.72-0.96x the 256-bit build's time on an Ice Lake Xeon.
-if os.uname().machine == "x86_64":
-    FLAGS.append("-mprefer-vector-width=512")
+CPUINFO = Path("/proc/cpuinfo")  # Linux's; elsewhere the key takes the machine and processor names
+MODES = ("auto", "on", "off")
+FIX = "install a C compiler with OpenMP (apt install gcc) or set CC"
+_mode = "auto"
 
 
-def _cpu_flags() -> str:
-    """The CPU's feature flags: a library built with -march=native must not move to another CPU."""
-    try:
-        return next((line for line in open("/proc/cpuinfo") if line.startswith("flags")), "")
-    except OSError:  # not Linux
+class KernelsUnavailable(RuntimeError):
+    """fused_kernels=on, and the kernels cannot build or load; the message is one line with the fix."""
+
+
+def configure(mode: str) -> bool:
+    """Sets this process's path (the config's ``fused_kernels``: auto | on | off), builds or loads
+    the kernels now unless ``off``, logs which path runs, and returns whether the kernels run.
+    ``on`` raises KernelsUnavailable where they do not build."""
+    global _mode
+    if mode not in MODES:
+        raise ValueError(f"fused_kernels={mode!r}: choose one of {' | '.join(MODES)}")
+    _mode = mode
+    library.cache_clear()
+    return library() is not None
+
+
+def _machine() -> str:
+    """The CPU architecture, without os.uname (absent on Windows) or the platform module (which from
+    the repo root is the project's package)."""
+    if hasattr(os, "uname"):
         return os.uname().machine
+    return os.environ.get("PROCESSOR_ARCHITECTURE", sysconfig.get_platform())
+
+
+def _stdlib_platform():
+    """The standard library's ``platform`` module, whichever module ``import platform`` names here."""
+    module = sys.modules.get("platform")
+    stdlib = Path(sysconfig.get_path("stdlib"))
+    if module is not None and Path(getattr(module, "__file__", "") or "").parent == stdlib:
+        return module
+    spec = importlib.util.spec_from_file_location("_stdlib_platform", stdlib / "platform.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def flags() -> list[str]:
+    """The compiler flags. gcc tunes its Intel AVX-512 targets for 256-bit vectors; MKL's products
+    already run 512-bit ones, so the kernels lose no clock speed to them: 0.72-0.96x the 256-bit
+    build's time on an Ice Lake Xeon."""
+    out = ["-O3", "-march=native", "-fno-math-errno", "-fopenmp", "-shared", "-fPIC"]
+    if _machine().lower() in ("x86_64", "amd64"):
+        out.append("-mprefer-vector-width=512")
+    return out
+
+
+def _cpu_features() -> str:
+    """The CPU's feature flags (x86's ``flags``, ARM's ``Features``): a library built with
+    -march=native must not move to another CPU. Without /proc/cpuinfo: the machine and processor."""
+    try:
+        with open(CPUINFO) as info:
+            lines = sorted({line.strip() for line in info if line.split(":")[0].strip() in ("flags", "Features")})
+        if lines:
+            return "\n".join(lines)
+    except OSError:
+        pass
+    try:
+        stdlib = _stdlib_platform()
+        return f"{stdlib.machine()} {stdlib.processor()}"
+    except Exception:  # noqa: BLE001 - a key that is only coarser
+        return _machine()
+
+
+def _compiler() -> list[str]:
+    cc = os.environ.get("CC") or "cc"
+    return (shlex.split(cc) if os.name == "posix" else None) or [cc]
+
+
+def _compiler_identity(compiler: list[str]) -> str:
+    """``cc --version``: the key changes when the compiler does (an upgrade, another CC)."""
+    try:
+        return subprocess.run([*compiler, "--version"], capture_output=True, text=True, timeout=30).stdout
+    except (OSError, subprocess.SubprocessError) as error:
+        return repr(error)  # it cannot run: the build below fails and says why
+
+
+def cache_key(compiler: list[str], build_flags: list[str]) -> str:
+    """Of the source, the flags, the compiler (its command and its --version) and the CPU's features."""
+    parts = [SOURCE.read_text(), *build_flags, *compiler, _compiler_identity(compiler), _cpu_features()]
+    return hashlib.sha256("\0".join(parts).encode()).hexdigest()[:16]
+
+
+def _unavailable(reason: str) -> None:
+    """auto: the torch ops take over, with a warning and one log line; on: a one-line error."""
+    if _mode == "on":
+        raise KernelsUnavailable(f"fused_kernels=on but the fused CPU kernels {reason}; fix: {FIX}, "
+                                 "or set fused_kernels=auto (or off) to run the torch ops")
+    message = f"fused CPU kernels: off ({reason}; fix: {FIX})"
+    log.warning(message)
+    warnings.warn(f"the fused CPU kernels {reason}; using torch ops (slower). Fix: {FIX}")
 
 
 @functools.cache
 def library() -> ctypes.CDLL | None:
-    """The built kernel (cached per source, flags, compiler and CPU), or None with a warning."""
-    compiler = os.environ.get("CC", "cc")
-    key = hashlib.sha256("\0".join([SOURCE.read_text(), *FLAGS, compiler, _cpu_flags()]).encode()).hexdigest()[:16]
+    """The built kernel (cached per source, flags, compiler and CPU), or None: ``off``, or (``auto``)
+    with a warning where it does not build. Logs one line saying which path runs."""
+    if _mode == "off":
+        log.info("fused CPU kernels: off (fused_kernels=off)")
+        return None
+    compiler, build_flags = _compiler(), flags()
     cache = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "cgthwm" / "kernels"
-    path = cache / f"fused-{key}.so"
+    path = cache / f"fused-{cache_key(compiler, build_flags)}.so"
     if not path.exists():
         cache.mkdir(parents=True, exist_ok=True)
         fd, partial = tempfile.mkstemp(suffix=".so", dir=cache)
         os.close(fd)
         try:
-            subprocess.run([compiler, *FLAGS, str(SOURCE), "-o", partial], check=True, capture_output=True, text=True)
+            subprocess.run([*compiler, *build_flags, str(SOURCE), "-o", partial], check=True, capture_output=True,
+                           text=True)
         except (OSError, subprocess.CalledProcessError) as error:
             os.unlink(partial)
-            detail = (getattr(error, "stderr", None) or str(error)).strip().splitlines()[-1:]
-            warnings.warn(f"the fused CPU kernels did not build ({' '.join(detail)}); "
-                          f"using torch ops (slower). Fix: install a C compiler with OpenMP (apt install gcc) or set CC")
+            detail = " ".join((getattr(error, "stderr", None) or str(error)).strip().splitlines()[-1:])
+            _unavailable(f"did not build ({detail})")
             return None
         os.replace(partial, path)  # atomic: parallel test workers may build at the same time
-    lib = ctypes.CDLL(str(path))
+    try:
+        lib = ctypes.CDLL(str(path))
+    except OSError as error:
+        _unavailable(f"did not load ({error})")
+        return None
     floats, i64 = ctypes.c_void_p, ctypes.c_int64
     lib.forward.argtypes = [floats] * 8 + [i64, ctypes.c_int, i64]
     lib.backward.argtypes = [floats] * 14 + [i64, ctypes.c_int, i64, i64, ctypes.c_int, ctypes.c_int]
     lib.layer_norm_simnorm.argtypes = [floats] * 7 + [i64, ctypes.c_int, ctypes.c_int]
     lib.two_hot_decode.argtypes = [floats] * 2 + [i64, ctypes.c_int, ctypes.c_float, ctypes.c_float]
+    log.info("fused CPU kernels: on (%s)", path)
     return lib
 
 
@@ -81,7 +184,8 @@ def before_compile() -> None:
 
 
 def usable(x: torch.Tensor) -> bool:
-    """A CPU float32 tensor and a built library (in compiled graphs too: see ``_INFERENCE``)."""
+    """A CPU float32 tensor and a built library (in compiled graphs too: see ``_INFERENCE``); never
+    with fused_kernels=off."""
     return x.is_cpu and x.dtype == torch.float32 and _built()
 
 

@@ -1,4 +1,4 @@
-# The CPU insertion tier (env=insertion, README "CPU tier"): 16k steps a run, and the five claim
+# The CPU insertion tier (env=insertion, docs/cpu_tier.md): 16k steps a run, and the five claim
 # variants x 5 seeds of +experiment=cpu_claims in ~2 h on 2 cores (two jobs at a time, one thread each).
 # The world models keep TD-MPC2's structure at model size 1 with narrower layers (encoder, hidden, latent
 # 128 / 256 / 64 instead of 256 / 384 / 128: a step costs ~45 ms instead of ~75), a 64-sample, 3-iteration search (the paper's:

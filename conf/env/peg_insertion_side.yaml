@@ -21,7 +21,7 @@ haptics:                   # the paper's f_t: the last `window` wrench samples (
   zeroed: false            # true (ablation=haptic): the window is there, all zeros (same network, no signal)
   source: observer         # observer: from joint torques and the robot model, as a Franka does | ft_sensor
   observer_method: direct  # direct: q'' from PhysX's exact finite difference, unfiltered | momentum: generalized-momentum
-                           # observer, tau_ext low-passed at gain K (20 ms late on impacts; README, Haptics)
+                           # observer, tau_ext low-passed at gain K (20 ms late on impacts; docs/environments.md "Haptics")
   observer_gain: 50.0      # K (1/s) of the momentum observer: time constant 1/K = 20 ms, 2 physics steps at 100 Hz
   frame: tcp               # tcp | base: axes the wrench is expressed in (torque about the TCP either way)
   window: 6                # k, samples stacked (newest last); zeros before an episode's first sample

@@ -1,5 +1,5 @@
 # ManiSkill3 PushCube-v1: push a cube onto a goal region. Learns on CPU within an hour, which
-# makes it the learning benchmark of the world-model agents (README: "Learning on CPU"), and,
+# makes it the learning benchmark of the world-model agents (docs/benchmarks.md "Learning on PushCube-v1"), and,
 # with its scripted expert and stages, of the demonstration methods (MoDem, DEMO³).
 defaults:
   - peg_insertion_side     # the same interface, rates and control mode

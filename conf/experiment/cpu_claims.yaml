@@ -1,5 +1,5 @@
 # @package _global_
-# The paper's claims at CPU scale (README "CPU tier"): on the insertion tier, CG-THWM against its own
+# The paper's claims at CPU scale (docs/cpu_tier.md): on the insertion tier, CG-THWM against its own
 # ablations (no haptic signal, no curriculum), TD-MPC2 and SAC, 5 seeds each (the first sitting,
 # ~2 h on 2 cores at 9 min a pair of runs, docs/cpu_tier.md); TD-MPC, MoDem, DEMO³ and PPO with 3 (the second sitting). Launch:
 #   python -m platform.run -m +experiment=cpu_claims method=cgthwm,tdmpc2,sac hydra/launcher=parallel

@@ -1,5 +1,5 @@
 # @package _global_
-# The demonstration methods at CPU scale (README "Demonstrations"): MoDem and DEMO³ from 10
+# The demonstration methods at CPU scale (docs/methods.md "Demonstrations on ManiSkill, measured"): MoDem and DEMO³ from 10
 # scripted PushCube-v1 demos against TD-MPC2 without demos, 10k steps each (budget=cpu_hour,
 # about an hour a job on a 2-core CPU). MoDem and TD-MPC2 train on the dense reward, DEMO³ on
 # its stage reward (info["stage"]: behind the cube, in the goal). Record the demos first:

@@ -21,11 +21,14 @@ from pathlib import Path
 import numpy as np
 import torch
 import torch.nn.functional as F
+from omegaconf import OmegaConf
 
+from agents import make_agent
+from agents.common.checkpoint import load_checkpoint
 from agents.common.nets import mlp
-from platform.cli import apply_budget, compose
+from platform.config import apply_budget, compose
 from platform.demos import EXPERTS, make_expert
-from platform.loop import episodes, evaluate
+from platform.evaluation import episodes, evaluate
 from platform.tasks import make_env
 from platform.tasks.reference import FixedPolicy, ScriptedPolicy
 
@@ -122,11 +125,6 @@ def paired_gap(policy, env, n_episodes: int, first_seed: int) -> tuple[np.ndarra
 
 def trained_agent(run_dir: Path, env):
     """The agent a job trained, from its output folder (the effective .hydra/config.yaml, checkpoint.pt)."""
-    from omegaconf import OmegaConf
-
-    from agents import make_agent
-    from agents.common.checkpoint import load_checkpoint
-
     cfg = OmegaConf.load(run_dir / ".hydra" / "config.yaml")
     agent = make_agent(cfg.method.name, env.observation_space, env.action_space,
                        OmegaConf.to_container(cfg.method, resolve=True), seed=cfg.seed)
@@ -202,8 +200,6 @@ def compare_runs(run_dirs: list[Path], n_episodes: int | None) -> None:
     print("| run | method | step | episodes | return | gap to holding still (± SE) | gap / SE |")
     print("|---|---|---|---|---|---|---|")
     for run_dir in run_dirs:
-        from omegaconf import OmegaConf
-
         env = make_env(OmegaConf.load(run_dir / ".hydra" / "config.yaml").env)
         cfg, agent = trained_agent(run_dir, env)
         returns, gaps = paired_gap(agent, env, n_episodes or cfg.budget.eval_episodes, cfg.env.eval_seed)

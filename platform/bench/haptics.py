@@ -17,6 +17,11 @@ import time
 import gymnasium as gym
 import numpy as np
 
+from platform.bench import haptics_accuracy
+from platform.config import compose
+from platform.tasks import make_env
+from platform.tasks.maniskill import _freeze_imported_objects
+
 
 def _raw_env(env_cfg):
     import mani_skill.envs  # noqa: F401
@@ -55,13 +60,7 @@ def main() -> None:
     parser.add_argument("--per-tier", type=int, default=2, help="--accuracy: objects per ComplexPeg-Hole tier")
     args = parser.parse_args()
     if args.accuracy:
-        from platform.bench import haptics_accuracy
-
         return haptics_accuracy.main(args.per_tier)
-
-    from platform.cli import compose
-    from platform.tasks import make_env
-    from platform.tasks.maniskill import _freeze_imported_objects
 
     env_cfg = compose([]).env
     # Reset cost first, before anything freezes the collector.

@@ -22,6 +22,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from platform.bench.scenarios import grasp_peg, haptic_env, link, peg_mass, place_wall_ahead, sine_motion
+from platform.tasks.haptics import WrenchObserver, WristFTSensor
+from platform.tasks.peg_insertion import FINGER_COUPLINGS
+from platform.tiers import TIERS
+
 SPIKE_N = 5.0
 ONSET_N = 2.0
 LOW_ACCELERATION = 1.0  # m/s^2
@@ -31,8 +36,6 @@ KNOWN_LOADS = (("panda_hand", 1), ("panda_leftfinger", 1), ("panda_leftfinger", 
 
 def variants(base_env) -> dict:
     """The sources compared, built on one env's current scene (rebuilt after each reset)."""
-    from platform.tasks.haptics import WrenchObserver, WristFTSensor
-
     return {  # the first is the estimate before the momentum observer
         "direct, rigid gripper": WrenchObserver(base_env, "tcp", "direct", rigid_gripper=True),
         "direct": WrenchObserver(base_env, "tcp", "direct"),
@@ -50,42 +53,34 @@ class Recorder:
     def __init__(self, env):
         self.env, self.base = env, env.unwrapped
         self.sources, self.rows, self.recording = {}, [], False
-        before, after = self.base._before_simulation_step, self.base._after_simulation_step
+        self.base.add_physics_step_hooks(before=self._before_step, after=self._after_step)
 
-        def before_step():
-            before()
-            if self.recording:
-                for source in self.sources.values():
-                    source.before_step()
+    def _before_step(self) -> None:
+        if self.recording:
+            for source in self.sources.values():
+                source.before_step()
 
-        def after_step():
-            after()
-            if self.recording:
-                self.rows.append(self._sample())
-
-        self.base._before_simulation_step, self.base._after_simulation_step = before_step, after_step
+    def _after_step(self) -> None:
+        if self.recording:
+            self.rows.append(self._sample())
 
     def start(self) -> None:
         """From the next physics step on (sources built now, so each observer starts from rest here)."""
         self.sources, self.rows, self.recording = variants(self.base), [], True
-        self.peg_velocity = self._peg().linear_velocity.copy()
+        self.peg_velocity = self._peg_velocity()
 
     def stop(self) -> None:
         """Stops sampling: its hooks stay chained into the env (a later episode's reset may rebuild the
         scene its sources read) but do nothing more."""
         self.recording = False
 
-    def _peg(self):
-        from platform.bench.scenarios import _body
-
-        return _body(self.base.peg._objs[0])
+    def _peg_velocity(self) -> np.ndarray:
+        return self.base.peg.linear_velocity[0].numpy().copy()
 
     def _sample(self) -> dict:
-        from platform.bench.scenarios import link
-
         tcp = link(self.base, "panda_hand_tcp").entity_pose.to_transformation_matrix()[:3, :3]
         contact = self.base.scene.get_pairwise_contact_forces(self.base.peg, self.base.box).numpy()[0]
-        velocity = self._peg().linear_velocity.copy()
+        velocity = self._peg_velocity()
         acceleration = (velocity - self.peg_velocity) / self.base.scene.px.timestep
         self.peg_velocity = velocity
         readings = {name: np.asarray(source.after_step(), dtype=np.float64).reshape(6)
@@ -100,8 +95,6 @@ class Recorder:
 
 def push_episode(env, seed: int):
     """Grasp, then push the peg head against the block face 3 cm ahead, 14 control steps."""
-    from platform.bench.scenarios import grasp_peg, place_wall_ahead
-
     recorder = Recorder(env)
     grasp_peg(env, seed=seed, settle_steps=3)
     axis = place_wall_ahead(env, gap=0.03)
@@ -117,11 +110,9 @@ def free_episode(env, seed: int):
     """Grasp, then 30 control steps of smooth motion away from everything."""
     import sapien
 
-    from platform.bench.scenarios import grasp_peg, sine_motion
-
     recorder = Recorder(env)
     grasp_peg(env, seed=seed, settle_steps=3)
-    env.unwrapped.box._objs[0].set_pose(sapien.Pose([2.0, 2.0, 0.5]))  # out of reach: nothing to touch
+    env.unwrapped.box.set_pose(sapien.Pose([2.0, 2.0, 0.5]))  # out of reach: nothing to touch
     recorder.start()
     for t in range(30):
         env.step(sine_motion(t, scale=0.2))
@@ -133,15 +124,12 @@ def known_load_episode(env, link_name: str, axis: int, newtons: float = 5.0):
     """A known force along TCP axis ``axis`` on ``link_name`` (the hand: at the TCP; the open left
     finger: at its origin, where 1 is its own joint axis and it rests on its limit), the arm holding
     still (after 5 control steps to settle), 6 control steps. Returns the recorder and the true wrench on the hand, TCP axes."""
-    from platform.bench.scenarios import link
-
     recorder = Recorder(env)
     env.reset(seed=0)
     still = np.array([0, 0, 0, 0, 0, 0, 1], dtype=np.float32)
     for _ in range(5):  # the arm settles from its randomized start first
         env.step(still)
     base = env.unwrapped
-    previous = base._before_simulation_step
     force_tcp = np.eye(3)[axis] * newtons
 
     def point():
@@ -149,16 +137,15 @@ def known_load_episode(env, link_name: str, axis: int, newtons: float = 5.0):
         return link(base, target).entity_pose.p
 
     def load():
-        previous()
         rot = link(base, "panda_hand_tcp").entity_pose.to_transformation_matrix()[:3, :3]
         link(base, link_name).add_force_at_point((rot @ force_tcp).astype(np.float32), point())
 
     recorder.start()
-    base._before_simulation_step = load
+    stop_loading = base.add_physics_step_hooks(before=load)
     for _ in range(6):
         env.step(still)
     recorder.stop()
-    base._before_simulation_step = previous
+    stop_loading()
     tcp = link(base, "panda_hand_tcp").entity_pose.to_transformation_matrix()
     lever = tcp[:3, :3].T @ (point() - tcp[:3, 3])
     return recorder, np.concatenate([force_tcp, np.cross(lever, force_tcp)])
@@ -193,16 +180,11 @@ def free_metrics(recorder, name: str, weight: float) -> dict:
 
 
 def main(per_tier: int = 2) -> None:
-    from platform.tasks.peg_insertion import FINGER_COUPLINGS
-
     for coupling in FINGER_COUPLINGS:
         table(per_tier, coupling)
 
 
 def table(per_tier: int, coupling: str) -> None:
-    from platform.bench.scenarios import haptic_env, peg_mass
-    from platform.tiers import TIERS
-
     push, free, names, objects = {}, {}, [], []
     for tier in TIERS:
         env = haptic_env("env=complex_peg_hole", f"env.task_kwargs.tier={tier}", "env.task_kwargs.dataset_size=300",

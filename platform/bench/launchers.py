@@ -18,8 +18,8 @@ import time
 from pathlib import Path
 
 from platform import launch
+from platform.config import REPO_ROOT
 
-REPO_ROOT = Path(__file__).resolve().parents[2]
 
 
 def _sweep_seconds(launcher: str, jobs: list[str], budget: str, tmp: Path) -> float:

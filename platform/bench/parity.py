@@ -48,6 +48,7 @@ import torch
 from omegaconf import OmegaConf
 
 from agents.common.planner import MPPI
+from agents.tdmpc2 import TDMPC2Agent
 from platform.bench.official_tdmpc2_harness import capture_grads, trace_after
 
 OBS_DIM, ACTION_DIM, EPISODE, BATCH, HORIZON, SEED = 43, 7, 100, 256, 3, 0
@@ -76,8 +77,6 @@ def to_official(tensor: torch.Tensor) -> torch.Tensor:
 
 
 def build_agent():
-    from agents.tdmpc2 import TDMPC2Agent
-
     params = OmegaConf.to_container(OmegaConf.load("conf/method/tdmpc2.yaml"))
     params.update(model_size=5, episode_length=EPISODE, buffer_size=1000, dropout=0.0)
     obs_space = gym.spaces.Dict({"state": gym.spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float32)})

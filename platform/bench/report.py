@@ -9,18 +9,20 @@ from __future__ import annotations
 import argparse
 import tempfile
 import time
+import uuid
 from pathlib import Path
 
 import numpy as np
 
-from platform.report.data import SUCCESS, TIERS
+from agents import AGENTS
+from platform import tracking
+from platform.report.build import report
+from platform.report.data import MlflowSource, SUCCESS, TIERS, load_runs
 
 
 def log_run(client, experiment_id: str, tags: dict, params: dict, curves: dict, status: str = "FINISHED") -> str:
     """One job's run as the platform logs it: ``curves`` maps a metric to (steps, values). It gets a
     ``run_key`` of its own, as every job's run has (a multirun's parent has none)."""
-    import uuid
-
     from mlflow.entities import Metric, Param, RunTag
 
     tags = {"run_key": uuid.uuid4().hex[:16]} | tags
@@ -37,15 +39,14 @@ def log_run(client, experiment_id: str, tags: dict, params: dict, curves: dict, 
 
 
 def build_store(uri: str, n_runs: int, n_points: int, experiment: str = "bench_report") -> None:
-    """``n_runs`` runs (5 methods x 4 ablations x seeds) of noisy rising success curves."""
+    """``n_runs`` runs (every method x 4 ablations x seeds) of noisy rising success curves."""
     from mlflow.tracking import MlflowClient
 
     client = MlflowClient(tracking_uri=uri)
     experiment_id = client.create_experiment(experiment)
     rng = np.random.default_rng(0)
     every, steps = 1000, np.arange(1, n_points + 1) * 1000
-    rows = [(m, a) for m in ("cgthwm", "tdmpc2", "tdmpc", "sac", "ppo") for a in ("none", "haptic", "curriculum",
-                                                                                   "window_1")]
+    rows = [(m, a) for m in AGENTS for a in ("none", "haptic", "curriculum", "window_1")]
     for i in range(n_runs):
         method, ablation = rows[i % len(rows)]
         curves = {f"eval/{k}": (steps, np.clip(steps / steps[-1] + rng.normal(0, 0.1, n_points), 0, 1))
@@ -59,8 +60,6 @@ def build_store(uri: str, n_runs: int, n_points: int, experiment: str = "bench_r
 def per_run_reads(uri: str, experiment: str) -> int:
     """The earlier loader: one get_metric_history per run and metric."""
     from mlflow.tracking import MlflowClient
-
-    from platform import tracking
 
     client = MlflowClient(tracking_uri=uri)
     found = client.get_experiment_by_name(experiment)
@@ -77,9 +76,6 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--points", type=int, default=500)
     parser.add_argument("--store", type=Path, help="a directory to keep the store in (default: a temporary one)")
     args = parser.parse_args(argv)
-    from platform.report.build import report
-    from platform.report.data import MlflowSource, load_runs
-
     with tempfile.TemporaryDirectory() as tmp:
         root = args.store or Path(tmp)
         root.mkdir(parents=True, exist_ok=True)

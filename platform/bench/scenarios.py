@@ -5,8 +5,9 @@ from __future__ import annotations
 import numpy as np
 import sapien
 
-from platform.cli import compose
+from platform.config import compose
 from platform.tasks import make_env
+from platform.tasks.maniskill_internals import physx_object
 
 
 def haptic_env(*overrides: str):
@@ -14,20 +15,19 @@ def haptic_env(*overrides: str):
 
 
 def link(base_env, name: str):
-    return next(l for l in base_env.agent.robot._objs[0].links if l.name.endswith("_" + name))
+    """The robot's SAPIEN link ``name`` (for add_force_at_point, which ManiSkill's Link lacks)."""
+    return next(l for l in physx_object(base_env.agent.robot).links if l.name.endswith("_" + name))
 
 
 def apply_force_at_tcp(env, force_world) -> None:
     """Pushes on the hand at the TCP with a constant world-frame force, every physics step."""
     base = env.unwrapped
-    previous = base._before_simulation_step
     force = np.asarray(force_world, dtype=np.float32)
 
     def push():
-        previous()
         link(base, "panda_hand").add_force_at_point(force, link(base, "panda_hand_tcp").entity_pose.p)
 
-    base._before_simulation_step = push
+    base.add_physics_step_hooks(before=push)
 
 
 def sine_motion(t: int, scale: float = 0.3) -> np.ndarray:
@@ -49,28 +49,22 @@ def grasp_peg(env, seed: int = 0, settle_steps: int = 15, hanging: bool = False)
     """
     obs, _ = env.reset(seed=seed)
     base = env.unwrapped
-    peg = base.peg._objs[0]
-    body = _body(peg)
     for _ in range(3):
         obs, *_ = env.step(np.array([0, 0, 1, 0, 0, 0, 1], dtype=np.float32))
     half_length = float(base.peg_half_sizes[0, 0])
     in_hand = (sapien.Pose([0, 0, half_length - 0.015], [np.sqrt(0.5), 0, -np.sqrt(0.5), 0]) if hanging
                else sapien.Pose())  # hanging: peg x along the TCP's z (down), gripped near its top
-    previous = base._before_simulation_step
-    holding = {"on": True}
 
     def hold():
-        previous()
-        if holding["on"]:
-            peg.set_pose(link(base, "panda_hand_tcp").entity_pose * in_hand)
-            body.set_linear_velocity(np.zeros(3))
-            body.set_angular_velocity(np.zeros(3))
+        base.peg.set_pose(link(base, "panda_hand_tcp").entity_pose * in_hand)
+        base.peg.set_linear_velocity(np.zeros(3))
+        base.peg.set_angular_velocity(np.zeros(3))
 
-    base._before_simulation_step = hold
+    stop_holding = base.add_physics_step_hooks(before=hold)
     close = np.array([0, 0, 0, 0, 0, 0, -1], dtype=np.float32)
     for _ in range(8):
         obs, *_ = env.step(close)
-    holding["on"] = False
+    stop_holding()
     if hanging:
         hold_joint_targets(env, finger_squeeze=0.006)
     for _ in range(settle_steps):
@@ -89,29 +83,21 @@ def hold_joint_targets(env, finger_squeeze: float) -> None:
     (6 mm past contact, ~6 N) does not, and still holds the peg without stick-slip (3 mm does not).
     """
     base = env.unwrapped
-    robot = base.agent.robot._objs[0]
+    robot = physx_object(base.agent.robot)  # per-joint drive targets, as numpy
     targets = [joint.get_drive_target() for joint in robot.active_joints]
     qpos = robot.get_qpos()
     for i in (-2, -1):
         targets[i] = np.array([qpos[i] - finger_squeeze], dtype=np.float32)
-    previous = base._before_simulation_step
 
     def hold():
-        previous()
         for joint, target in zip(robot.active_joints, targets):
             joint.set_drive_target(target)
 
-    base._before_simulation_step = hold
-
-
-def _body(entity):
-    from sapien.physx import PhysxRigidDynamicComponent
-
-    return entity.find_component_by_type(PhysxRigidDynamicComponent)
+    base.add_physics_step_hooks(before=hold)
 
 
 def peg_mass(env) -> float:
-    return _body(env.unwrapped.peg._objs[0]).mass
+    return float(env.unwrapped.peg.mass[0])
 
 
 def place_wall_ahead(env, gap: float = 0.03) -> np.ndarray:
@@ -120,7 +106,7 @@ def place_wall_ahead(env, gap: float = 0.03) -> np.ndarray:
     Returns the world direction the peg points in (its +x axis).
     """
     base = env.unwrapped
-    peg_pose = base.peg._objs[0].pose
+    peg_pose = base.peg.pose.sp
     rot = peg_pose.to_transformation_matrix()[:3, :3]
     axis = rot[:, 0]
     half_length, radius = (float(v) for v in base.peg_half_sizes[0, :2])
@@ -131,7 +117,7 @@ def place_wall_ahead(env, gap: float = 0.03) -> np.ndarray:
     head_in_box = np.array([-depth - gap, hole[1] + side * (hole_radius + radius + 0.004), hole[2]])
     head_world = peg_pose.p + axis * half_length
     box_origin = head_world - rot @ head_in_box
-    base.box._objs[0].set_pose(sapien.Pose(box_origin, peg_pose.q))
+    base.box.set_pose(sapien.Pose(box_origin, peg_pose.q))
     return axis
 
 

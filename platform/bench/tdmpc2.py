@@ -39,6 +39,8 @@ import numpy as np
 import torch
 from omegaconf import OmegaConf
 
+from agents.common.allocator import MMAP_THRESHOLD, TRIM_THRESHOLD, keep_freed_memory
+from agents.tdmpc2 import TDMPC2Agent
 from platform.bench.kernel_floor import kernel_seconds
 from platform.bench.matmul_floor import flops, product_seconds, record, replayer
 
@@ -49,8 +51,6 @@ TIMERS = {"products": product_seconds, "kernels": functools.partial(kernel_secon
 
 
 def _agent(model_size: int, device: str, compile_: bool):
-    from agents.tdmpc2 import TDMPC2Agent
-
     params = OmegaConf.to_container(OmegaConf.load("conf/method/tdmpc2.yaml"))
     params.update(model_size=model_size, episode_length=EPISODE, buffer_size=10_000, compile=compile_)
     obs_space = gym.spaces.Dict({"state": gym.spaces.Box(-np.inf, np.inf, (OBS_DIM,), np.float32)})
@@ -124,8 +124,6 @@ def measure(agent, work: dict, repeats: int, device: str, floor: dict | None, wa
 
 
 def measure_official(source: str, python: str, model_size: int, threads: int) -> dict[str, float]:
-    from agents.common.allocator import MMAP_THRESHOLD, TRIM_THRESHOLD
-
     harness = os.path.join(os.path.dirname(__file__), "official_tdmpc2_harness.py")
     # the allocator settings of ours (allocator.py), through glibc's environment variables
     env = dict(os.environ, MALLOC_MMAP_THRESHOLD_=str(MMAP_THRESHOLD), MALLOC_TRIM_THRESHOLD_=str(TRIM_THRESHOLD))
@@ -221,8 +219,6 @@ def main() -> None:
     parser.add_argument("--official-rounds", type=count, default=3,
                         help="official runs, each between two measurements of ours (the machine drifts)")
     args = parser.parse_args()
-    from agents.common.allocator import keep_freed_memory
-
     torch.set_num_threads(args.threads)
     keep_freed_memory()  # as a training job does (platform/run.py)
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, load {os.getloadavg()[0]:.2f}, "

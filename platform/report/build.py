@@ -23,11 +23,11 @@ import numpy as np
 import pandas as pd
 
 from platform import tracking
+from platform.config import REPO_ROOT
 from platform.report import figures, stats, tables
 from platform.report.data import (LEFT_OUT, RETURN, STILL_RETURN, SUCCESS, TIERS, Design, ExportedSource, MlflowSource,
                                   ReportError, adhoc_design, declared_design, declared_experiments, load_runs)
 
-REPO_ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_OUT = REPO_ROOT / "reports" / "figures"
 PROFILE_TAUS = np.linspace(0, 1, 101)
 

@@ -8,10 +8,13 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from omegaconf import OmegaConf
 
 from agents import PAPER_METHOD
-from platform.tiers import TIERS  # per-tier evaluation metrics: eval/<tier>/success_once
+from platform import tracking
+from platform.config import CONF_DIR, compose, experiment_pairs, group_options
 from platform.report.style import LINESTYLES, METHODS, VARIANT_COLOURS
+from platform.tiers import TIERS  # per-tier evaluation metrics: eval/<tier>/success_once
 
 SUCCESS = "success_once"  # the figures' success rate: an evaluation episode that succeeded at any step
 RETURN, STILL_RETURN = "eval/return", "floor/still/return"  # a run's return, and holding still's (logged once)
@@ -51,16 +54,10 @@ class Design:
 
 
 def declared_experiments() -> list[str]:
-    from platform.cli import group_options
-
     return group_options("experiment")
 
 
 def _ablation_label(name: str) -> str:
-    from omegaconf import OmegaConf
-
-    from platform.cli import CONF_DIR
-
     return OmegaConf.load(CONF_DIR / "ablation" / f"{name}.yaml").ablation.label
 
 
@@ -86,12 +83,8 @@ def make_rows(pairs: list[tuple[str, str]]) -> list[Row]:
 
 
 def declared_design(name: str) -> Design:
-    from platform.cli import compose
-
     cfg = compose([f"+experiment={name}"])
     exp = cfg.experiment
-    from platform.launch import experiment_pairs
-
     rows = make_rows(experiment_pairs(exp))
     by_pair = {f"{row.method}/{row.ablation}": row for row in rows}
     claims = [(c.name, by_pair[c.better], by_pair[c.worse]) for c in exp.get("claims") or []]
@@ -125,8 +118,6 @@ class Runs:
 def client_for(uri: str):
     from mlflow.tracking import MlflowClient
 
-    from platform import tracking
-
     if uri.startswith("sqlite:///") and not Path(uri[len("sqlite:///"):]).is_file():  # reading creates none
         raise ReportError(f"no MLflow store at {uri[len('sqlite:///'):]}; launch a run first "
                           "(python -m platform.run) or pass --tracking-uri of the store that holds the runs")
@@ -150,8 +141,6 @@ def _mark_used(table: pd.DataFrame) -> pd.DataFrame:
 
 def run_table(client, mlflow_experiment: str) -> pd.DataFrame:
     """Every platform run of the MLflow experiment (all statuses), one row each; empty if none."""
-    from platform import tracking
-
     found = client.get_experiment_by_name(mlflow_experiment)
     rows = []
     for run in tracking.all_runs(client, found.experiment_id, tracking.JOB_RUNS) if found else []:

@@ -7,7 +7,7 @@ import warnings
 import numpy as np
 import pandas as pd
 
-from platform.report.data import Design, Row, Runs
+from platform.report.data import CLAIM_METRICS, Design, Row, Runs
 
 STD_DDOF = 0  # the shaded band: the population std over seeds (ddof=0), defined for n = 1 too
 
@@ -132,8 +132,6 @@ def claims(design: Design, runs: Runs, reps: int, seed: int = 0) -> pd.DataFrame
     [95% CI] of the final evaluation, and P(better > worse) [95% CI] (the stratified bootstrap of
     ``results``); NaN where a side has no finished run."""
     from rliable import metrics
-
-    from platform.report.data import CLAIM_METRICS
 
     out = []
     for name, better, worse in design.claims:

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+from agents import AGENTS
+
 
 class Style(NamedTuple):
     label: str
@@ -24,6 +26,7 @@ METHODS = {  # Table I's order
     "sac": Style("SAC", "#2ca02c", "MFRL"),
     "ppo": Style("PPO", "#ff7f0e", "MFRL"),
 }
+assert set(METHODS) == set(AGENTS), "every method of agents/params.py needs a style here"
 # Curves of one method (an ablation figure) take these, in the experiment's order.
 # A method's ablations beside other methods keep its colour and take these, in the experiment's order.
 LINESTYLES = ("-", "--", "-.", ":")

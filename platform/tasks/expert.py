@@ -1,21 +1,17 @@
 """A scripted expert with privileged state for the whole PegInsertionSide task, grasp included.
 
-    python -m platform.tasks.expert --env peg_insertion_side|complex_peg_hole [--episodes 20] [--seed 0]
-
 From the env's own initial state, through pd_ee_delta_pose: reach above the peg's tail half (TCP
 pointing down, its x along the peg's, so the head leads towards the hole), descend, close, lift,
 then the hole servo of complex_peg_hole/scripted.py (line up before the face, P+I onto the axis,
 push). Once inserted it holds the peg there, gripper closed: episodes do not end on success.
-Prints the success rate at the episode's end (per tier on complex_peg_hole) and seconds per episode.
+Its success rate: ``python -m platform.bench.expert``.
 """
 from __future__ import annotations
 
-import argparse
-import time
-
 import numpy as np
 
-from platform.tasks.complex_peg_hole.scripted import HoleServo, _action_towards, _matrix
+from platform.tasks.complex_peg_hole.scripted import HoleServo
+from platform.tasks.servo import action_towards, pose_matrix
 
 OPEN, CLOSED = 1.0, -1.0
 APPROACH_HEIGHT = 0.05  # m above the grasp before descending onto the peg
@@ -40,11 +36,11 @@ class PegExpert:
 
     # -- privileged state ------------------------------------------------------------------------
     def _tcp(self) -> np.ndarray:
-        return _matrix(self.base.agent.tcp._objs[0].entity_pose)
+        return pose_matrix(self.base.agent.tcp.pose.sp)
 
     def _grasp_pose(self) -> np.ndarray:
         """TCP pose that grips the peg's tail half from above, TCP x along the peg's axis on the table."""
-        peg = _matrix(self.base.peg._objs[0].pose)
+        peg = pose_matrix(self.base.peg.pose.sp)
         axis = peg[:3, 0].copy()
         axis[2] = 0.0  # a settled polygonal peg may lean: grip along its horizontal heading
         axis /= np.linalg.norm(axis)
@@ -68,20 +64,20 @@ class PegExpert:
         if self.phase == "reach":
             above = self._grasp_pose()
             above[2, 3] += APPROACH_HEIGHT
-            action, distance, turn = _action_towards(tcp, above, max_step=0.03)
+            action, distance, turn = action_towards(tcp, above, max_step=0.03)
             # The wrist turns at most ~0.05 rad per step: it finishes turning on the way down.
             if (distance < 0.01 and turn < DESCEND_TURN) or self.phase_steps >= REACH_TIMEOUT:
                 self._next("descend")
             action[6] = OPEN
             return action
         if self.phase == "descend":
-            action, distance, turn = _action_towards(tcp, self._grasp_pose(), max_step=0.02)
+            action, distance, turn = action_towards(tcp, self._grasp_pose(), max_step=0.02)
             if (distance < 0.004 and turn < CLOSE_TURN) or self.phase_steps >= DESCEND_TIMEOUT:
                 self._next("close")
             action[6] = OPEN
             return action
         if self.phase == "close":
-            action, _, _ = _action_towards(tcp, self._grasp_pose(), max_step=0.01)
+            action, _, _ = action_towards(tcp, self._grasp_pose(), max_step=0.01)
             grasped = bool(self.base.agent.is_grasping(self.base.peg, max_angle=20)[0])
             if self.phase_steps >= CLOSE_STEPS or (grasped and self.phase_steps >= MIN_CLOSE_STEPS):
                 self._next("lift")
@@ -90,7 +86,7 @@ class PegExpert:
             action[6] = CLOSED
             return action
         if self.phase == "lift":
-            action, distance, _ = _action_towards(tcp, self.lift_target, max_step=0.03)
+            action, distance, _ = action_towards(tcp, self.lift_target, max_step=0.03)
             if distance < 0.02 or self.phase_steps >= 6:
                 self._next("insert")
                 self.servo = HoleServo(self.base, push_step=PUSH_STEP, entered_push_step=ENTERED_PUSH_STEP)
@@ -111,38 +107,3 @@ def run_episode(env, expert: PegExpert, seed: int, options: dict | None = None) 
         _, _, _, truncated, info = env.step(expert.act())
         stages.append(int(np.asarray(info["stage"]).reshape(-1)[0]))
     return bool(np.asarray(info["success"]).reshape(-1)[0]), stages
-
-
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--env", choices=["peg_insertion_side", "complex_peg_hole"], default="peg_insertion_side")
-    parser.add_argument("--episodes", type=int, default=20)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--dataset-size", type=int, default=None, help="complex_peg_hole: objects in the table")
-    args = parser.parse_args()
-    import torch
-
-    from platform.cli import compose
-    from platform.tasks import make_env
-
-    torch.set_num_threads(1)
-    overrides = [f"env={args.env}"]
-    if args.dataset_size is not None:
-        overrides.append(f"env.task_kwargs.dataset_size={args.dataset_size}")
-    env = make_env(compose(overrides).env)
-    expert = PegExpert(env)
-    tiers = list(env.tiers) or [None]
-    for tier in tiers:
-        start, outcomes = time.perf_counter(), []
-        for i in range(args.episodes):
-            outcomes.append(run_episode(env, expert, args.seed + i, {"tier": tier} if tier else None)[0])
-        seconds = (time.perf_counter() - start) / args.episodes
-        label = f"{args.env}" + (f" {tier}" if tier else "")
-        print(f"{label}: expert success at episode end {np.mean(outcomes):.2f} ({sum(outcomes)}/{len(outcomes)}), "
-              f"{seconds:.2f} s/episode, failed seeds {[args.seed + i for i, ok in enumerate(outcomes) if not ok]}",
-              flush=True)
-    env.close()
-
-
-if __name__ == "__main__":
-    main()

@@ -26,6 +26,8 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from platform.tasks.maniskill_internals import PhysicsStepHooks, fetch_gpu_buffers, physx_object
+
 HAND_SUBTREE = ("panda_hand", "panda_hand_tcp", "panda_leftfinger", "panda_rightfinger",
                 "camera_base_link", "camera_link")
 
@@ -41,7 +43,7 @@ def _short(name: str) -> str:
 def _robot_gravity(base_env) -> np.ndarray:
     """ManiSkill disables gravity on robot links (it balances passive forces that way)."""
     links = base_env.agent.robot.get_links()
-    if all(link._objs[0].disable_gravity for link in links):
+    if all(bool(link.disable_gravity.all()) for link in links):
         return np.zeros(3)
     return np.asarray(base_env.scene.px.get_config().gravity, dtype=np.float64)
 
@@ -65,7 +67,9 @@ class WrenchObserver:
             raise ValueError("haptics.source=observer needs the CPU pinocchio model; "
                              "with sim_backend=physx_cuda use haptics.source=ft_sensor")
         self.frame, self.method, self.gain, self.rigid_gripper = frame, method, gain, rigid_gripper
-        self.px = base_env.agent.robot._objs[0]
+        # PhysX's own articulation: a pinocchio model with the links' gravity (ManiSkill's takes none) and
+        # numpy reads at every physics step, cheaper than the batched torch accessors
+        self.px = physx_object(base_env.agent.robot)
         self.model = self.px.create_pinocchio_model(gravity=_robot_gravity(base_env).tolist())
         self.tcp = next(link for link in self.px.links if _short(link.name) == "panda_hand_tcp")
         self.child_links = [joint.child_link.index for joint in self.px.active_joints]
@@ -135,19 +139,16 @@ class WristFTSensor:
     """
 
     def __init__(self, base_env, frame: str):
-        from mani_skill.utils.structs.pose import Pose
-
         self.frame, self.env = frame, base_env
         robot = base_env.agent.robot
         self.robot = robot
         self.links = [next(l for l in robot.get_links() if _short(l.name) == name) for name in HAND_SUBTREE]
         self.hand, self.tcp = self.links[0], self.links[1]
-        self.hand_index = self.hand._objs[0].index
-        hand_joint = next(j for j in robot._objs[0].joints if j.child_link.index == self.hand_index)
-        self.joint_in_hand = Pose.create(hand_joint.get_pose_in_child(), device=base_env.device)
-        bodies = [link._objs[0] for link in self.links]
-        self.com_local = [Pose.create(b.cmass_local_pose, device=base_env.device) for b in bodies]
-        self.masses = torch.tensor([b.mass for b in bodies], dtype=torch.float32, device=base_env.device)
+        self.hand_index = int(self.hand.index[0])  # the same in every env
+        self.joint_in_hand = self.hand.joint.pose_in_child  # the joint from link 8 into the hand
+        self.com_local = [link.cmass_local_pose for link in self.links]
+        self.masses = torch.tensor([float(link.mass[0]) for link in self.links], dtype=torch.float32,
+                                   device=base_env.device)
         self.gravity = torch.as_tensor(_robot_gravity(base_env), dtype=torch.float32, device=base_env.device)
         self.dt = base_env.scene.px.timestep
 
@@ -159,7 +160,7 @@ class WristFTSensor:
 
     def after_step(self) -> torch.Tensor:
         if self.env.gpu_sim_enabled:  # ManiSkill fetches GPU buffers once per control step only
-            self.env.scene._gpu_fetch_all()
+            fetch_gpu_buffers(self.env.scene)
         joint = (self.hand.pose * self.joint_in_hand).to_transformation_matrix()
         tcp = self.tcp.pose.to_transformation_matrix()
         com_pos = torch.stack([(link.pose * com).p for link, com in zip(self.links, self.com_local)], dim=1)
@@ -188,9 +189,10 @@ def make_source(base_env, cfg):
 class HapticStream:
     """Samples a source at every physics step into a (N, k, 6) window, with bias, noise and a low-pass.
 
-    Hooks into ManiSkill's per-physics-step callbacks, so with sim_freq/control_freq = 100/20 each
-    control step adds 5 samples. The window holds the newest sample last; at an episode start it is
-    zeros (no reading exists before the first physics step), then fills from the right.
+    Hooks into the task's per-physics-step callbacks (``PhysicsStepHooks``, which this project's
+    ManiSkill tasks have), so with sim_freq/control_freq = 100/20 each control step adds 5 samples.
+    The window holds the newest sample last; at an episode start it is zeros (no reading exists
+    before the first physics step), then fills from the right.
     """
 
     def __init__(self, base_env, cfg):
@@ -207,22 +209,18 @@ class HapticStream:
         self.filtered = torch.zeros(base_env.num_envs, 6, device=device)
         self.fresh = torch.ones(base_env.num_envs, dtype=torch.bool, device=device)
         self.source = None
-        self._chain(base_env)
+        if not isinstance(base_env, PhysicsStepHooks):
+            raise TypeError(f"haptics sample at every physics step through PhysicsStepHooks, which "
+                            f"{type(base_env).__name__} lacks: use one of this project's tasks")
+        base_env.add_physics_step_hooks(before=self._before_step, after=self._after_step)
 
-    def _chain(self, base_env) -> None:
-        before, after = base_env._before_simulation_step, base_env._after_simulation_step
+    def _before_step(self) -> None:
+        if self.source is not None:
+            self.source.before_step()
 
-        def before_step():
-            before()
-            if self.source is not None:
-                self.source.before_step()
-
-        def after_step():
-            after()
-            if self.source is not None:
-                self._push(self.source.after_step())
-
-        base_env._before_simulation_step, base_env._after_simulation_step = before_step, after_step
+    def _after_step(self) -> None:
+        if self.source is not None:
+            self._push(self.source.after_step())
 
     def reset(self, seed: int | None, env_mask: torch.Tensor | None = None) -> None:
         """After the env's reset: rebind to the (possibly rebuilt) scene and clear the window."""

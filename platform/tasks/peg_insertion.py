@@ -18,15 +18,15 @@ head on the hole axis and the peg along it, at most ALIGN_STANDOFF before the fa
 """
 from __future__ import annotations
 
-import contextlib
 from typing import NamedTuple
 
 import numpy as np
 import torch
 from mani_skill.envs.tasks.tabletop.peg_insertion_side import PegInsertionSideEnv
-from mani_skill.utils.building.articulation_builder import ArticulationBuilder
 from mani_skill.utils.registration import register_env
 from mani_skill.utils.structs import Pose
+
+from platform.tasks.maniskill_internals import PEG_INSERTION_CLEARANCE, PhysicsStepHooks, finger_coupling
 
 # PegInsertionSide-v1's randomization: centre and half-range of x, y (m) and heading (rad).
 PEG_RANGE = {"centre": (0.0, -0.15, np.pi / 2), "half_range": (0.1, 0.15, np.pi / 3)}
@@ -59,19 +59,6 @@ def stage_indicators(grasped, head_in_hole, axis_cos, half_depth, success, roll_
     return grasped, aligned, done * NUM_STAGES + (1 - done) * level  # aligned implies grasped: level <= 2
 
 
-@contextlib.contextmanager
-def finger_coupling(coupling: str):
-    """Robots built inside it get their mimic joints as PhysX tendons (``tendon``) or not (``drives``)."""
-    build = ArticulationBuilder.build
-    if coupling == "drives":
-        ArticulationBuilder.build = lambda self, name=None, fix_root_link=None, build_mimic_joints=True: build(
-            self, name, fix_root_link, build_mimic_joints=False)
-    try:
-        yield
-    finally:
-        ArticulationBuilder.build = build
-
-
 def interval_offsets(n: int, low: float, high: float) -> torch.Tensor:
     """(n, 3) offsets in units of the half-range, |offset| in [low, high], random signs."""
     magnitude = low + (high - low) * torch.rand(n, 3)
@@ -95,7 +82,7 @@ class BoxFrames(NamedTuple):
 
 
 @register_env("PegInsertionSidePerturbed-v1", max_episode_steps=100)
-class PerturbedPegInsertionSideEnv(PegInsertionSideEnv):
+class PerturbedPegInsertionSideEnv(PhysicsStepHooks, PegInsertionSideEnv):
     def __init__(self, *args, finger_coupling: str = "tendon", **kwargs):
         if finger_coupling not in FINGER_COUPLINGS:
             raise ValueError(f"unknown finger_coupling {finger_coupling!r}; choose one of {', '.join(FINGER_COUPLINGS)}")
@@ -124,7 +111,7 @@ class PerturbedPegInsertionSideEnv(PegInsertionSideEnv):
 
     def hole_clearances(self) -> np.ndarray:
         """(N,) m between the peg's and the hole's walls: the original's 3 mm."""
-        return np.full(self.num_envs, self._clearance)
+        return np.full(self.num_envs, PEG_INSERTION_CLEARANCE)
 
     def symmetry_periods(self) -> np.ndarray:
         """(N,) rotations about the hole axis that map the section onto itself; 0: any (round)."""

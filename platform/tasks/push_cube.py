@@ -20,7 +20,8 @@ import torch
 from mani_skill.envs.tasks.tabletop.push_cube import PushCubeEnv
 from mani_skill.utils.registration import register_env
 
-from platform.tasks.complex_peg_hole.scripted import _action_towards, _matrix
+from platform.tasks.maniskill_internals import PhysicsStepHooks
+from platform.tasks.servo import action_towards, pose_matrix
 
 NUM_STAGES = 2  # info["stage"]: 0, 1 reached the push pose, 2 success
 PUSH_OFFSET = 0.005  # m behind the cube's face: ManiSkill's push pose (its dense reward's)
@@ -31,7 +32,7 @@ PUSH_STEP = 0.015  # m the push target leads the cube, per control step
 
 
 @register_env("PushCubeStaged-v1", max_episode_steps=50)
-class StagedPushCubeEnv(PushCubeEnv):
+class StagedPushCubeEnv(PhysicsStepHooks, PushCubeEnv):
     def push_position(self) -> torch.Tensor:
         """(N, 3) ManiSkill's push pose: behind the cube, on the side away from the goal (-x)."""
         return self.obj.pose.p + torch.tensor([-self.cube_half_size - PUSH_OFFSET, 0, 0], device=self.device)
@@ -55,7 +56,7 @@ class PushCubeExpert:
         self.phase, self.phase_steps, self.orientation = "approach", 0, None
 
     def _tcp(self) -> np.ndarray:
-        return _matrix(self.base.agent.tcp._objs[0].entity_pose)
+        return pose_matrix(self.base.agent.tcp.pose.sp)
 
     def _target(self, position: np.ndarray) -> np.ndarray:
         target = np.eye(4)
@@ -71,11 +72,11 @@ class PushCubeExpert:
         goal = self.base.goal_region.pose.p[0].cpu().numpy()
         behind = cube - np.array([float(self.base.cube_half_size) + PUSH_OFFSET, 0.0, 0.0])
         if self.phase == "approach":
-            action, distance, _ = _action_towards(tcp, self._target(behind + [0, 0, APPROACH_HEIGHT]), 0.03)
+            action, distance, _ = action_towards(tcp, self._target(behind + [0, 0, APPROACH_HEIGHT]), 0.03)
             if distance < 0.01 or self.phase_steps >= 20:
                 self.phase, self.phase_steps = "descend", 0
         elif self.phase == "descend":
-            action, distance, _ = _action_towards(tcp, self._target(behind), 0.02)
+            action, distance, _ = action_towards(tcp, self._target(behind), 0.02)
             if distance < 0.006 or self.phase_steps >= 10:
                 self.phase, self.phase_steps = "push", 0
         else:
@@ -84,6 +85,6 @@ class PushCubeExpert:
             done = bool(self.base.evaluate()["success"][0])
             final = goal[0] - float(self.base.cube_half_size) - PUSH_OFFSET
             x = behind[0] if done else min(final, behind[0] + PUSH_STEP)
-            action, _, _ = _action_towards(tcp, self._target(np.array([x, cube[1], behind[2]])), 0.02)
+            action, _, _ = action_towards(tcp, self._target(np.array([x, cube[1], behind[2]])), 0.02)
         action[6] = -1  # closed: a flat pusher
         return action

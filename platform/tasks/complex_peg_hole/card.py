@@ -62,7 +62,7 @@ def render_contact_sheet(table: pd.DataFrame, path: Path, per_tier: int) -> None
     from mani_skill.utils import sapien_utils
     from mani_skill.utils.structs import Pose
 
-    from platform.tasks.complex_peg_hole.env import _quat_from_matrix, rotation_3x3, resting_height, tilted
+    from platform.tasks.complex_peg_hole.env import quat_from_matrix, rotation_3x3, resting_height, tilted
 
     picks = pd.concat([table[table.tier == t].sample(per_tier, random_state=0) for t in TIERS])
     camera = sapien_utils.look_at(eye=RENDER_AT + CAMERA_OFFSET, target=RENDER_AT + [0, 0, 0.08])
@@ -76,7 +76,7 @@ def render_contact_sheet(table: pd.DataFrame, path: Path, per_tier: int) -> None
         # Turn the block so that its hole faces the camera, keeping the object's own pitch and yaw.
         rot = tilted(rotation_3x3("z", VIEW_YAW), row)
         position = RENDER_AT + [0, 0, resting_height(rot, base.shapes[0].block_half_width)]
-        base.box.set_pose(Pose.create_from_pq(p=torch_tensor(position), q=torch_tensor(_quat_from_matrix(rot))))
+        base.box.set_pose(Pose.create_from_pq(p=torch_tensor(position), q=torch_tensor(quat_from_matrix(rot))))
         depth = base.shapes[0].block_half_depth
         base.peg.set_pose(base.goal_pose * Pose.create_from_pq(p=torch_tensor([-(depth + 0.04), 0, 0])))
         image = env.render()[0].cpu().numpy()  # ManiSkill renders a batch of one, as a tensor

@@ -21,6 +21,7 @@ from mani_skill.utils.structs import Actor, Pose
 from shapely import affinity
 
 from platform.tasks.complex_peg_hole.dataset import TIERS, annotation_vector, build_table, geometry_of, mesh_files
+from platform.tasks.maniskill_internals import episode_rngs
 from platform.tasks.peg_insertion import PerturbedPegInsertionSideEnv
 
 # Rotations about the hole axis that map a section onto itself (0: any, no alignment needed).
@@ -31,7 +32,7 @@ INSERTED_DEPTH = 0.015  # m before the block's mid-plane, as PegInsertionSide-v1
 PEG_TABLE_MARGIN = 0.03  # m between the table and the peg at the goal: room for the fingers below it
 
 
-def _quat_from_matrix(rot: np.ndarray) -> np.ndarray:
+def quat_from_matrix(rot: np.ndarray) -> np.ndarray:
     from transforms3d.quaternions import mat2quat
 
     return np.asarray(mat2quat(rot), dtype=np.float32)
@@ -114,7 +115,7 @@ class ComplexPegHoleEnv(PerturbedPegInsertionSideEnv):
             rows = self.tier_rows[options["tier"]]
             if len(rows) == 0:
                 raise ValueError(f"this env's objects hold no {options['tier']!r} object; widen tier/object_ids")
-        picks = [int(rows[rng.randint(len(rows))]) for rng in self._batched_episode_rng]
+        picks = [int(rows[rng.randint(len(rows))]) for rng in episode_rngs(self)]
         self.rows = [self.table.iloc[i] for i in picks]
         self.shapes = [geometry_of(row) for row in self.rows]
         pegs, boxes = [], []
@@ -137,7 +138,7 @@ class ComplexPegHoleEnv(PerturbedPegInsertionSideEnv):
         self.peg_head_inner_offsets = Pose.create_from_pq(p=torch.cat([half_lengths[:, None], inner], dim=1))
         # The hole frame: at the opening's centre, turned by the roll so that an aligned peg enters.
         openings = torch.tensor([[0.0, *s.opening] for s in self.shapes], dtype=torch.float32)
-        rolls = torch.tensor(np.array([_quat_from_matrix(rotation_3x3("x", s.roll)) for s in self.shapes]))
+        rolls = torch.tensor(np.array([quat_from_matrix(rotation_3x3("x", s.roll)) for s in self.shapes]))
         self.box_hole_offsets = Pose.create_from_pq(p=openings, q=rolls)
         self.box_hole_radii = torch.tensor(
             [s.hole.exterior.distance(s.hole.centroid) for s in self.shapes], dtype=torch.float32).to(self.device)
@@ -155,7 +156,7 @@ class ComplexPegHoleEnv(PerturbedPegInsertionSideEnv):
         material = sapien.render.RenderMaterial(base_color=sapien_utils.hex2rgba(color), roughness=0.5, specular=0.5)
         # An env that never draws (state observations, no render mode) skips the visual meshes: on a
         # one-env scene they are rebuilt at every reset, and cost a third of it.
-        draws = self.render_mode is not None or self._obs_mode not in ("state", "state_dict", "none")
+        draws = self.render_mode is not None or self.obs_mode not in ("state", "state_dict", "none")
         for path in files:
             builder.add_convex_collision_from_file(str(path))
             if draws:
@@ -178,7 +179,7 @@ class ComplexPegHoleEnv(PerturbedPegInsertionSideEnv):
                 height = resting_height(rot, self.shapes[i].block_half_width)
                 size = row["peg_half_size_mm"] / 1000
                 positions[i, 2] = height + goal_clearance_lift(rot, height, self.shapes[i], size)
-                quats[i] = torch.as_tensor(_quat_from_matrix(rot), dtype=torch.float32)
+                quats[i] = torch.as_tensor(quat_from_matrix(rot), dtype=torch.float32)
             self.box.set_pose(Pose.create_from_pq(positions, quats))
 
     def has_peg_inserted(self):

@@ -9,7 +9,7 @@ reset option, the first axis), clearances and success are ComplexPegHole-v1's. W
 hold the peg at such a start (out of reach, near full stretch, or pressing into the block), the block
 is placed anew on the table, the object and the start relative to its hole unchanged.
 
-Control (README "CPU tier" gives the reasons): pd_ee_target_delta_pose (ManiSkill's target-accumulating
+Control (docs/cpu_tier.md "The design, and why" gives the reasons): pd_ee_target_delta_pose (ManiSkill's target-accumulating
 variant; pd_ee_delta_pose selectable) of a tool frame at the peg's head, so that a zero action holds
 and a turn pivots the peg about its head; one action unit moves the target ``pos_scale`` m and turns it
 ``rot_scale`` rad, the target stays within ``max_lead`` / ``max_lead_rad`` of the measured frame (which
@@ -27,7 +27,8 @@ non-circular sections), and the depth past the opening towards success. ``normal
 1 + ``success_bonus``; ``sparse`` is success.
 
 On the CPU (one env) the step reads PhysX directly and computes observation, reward and success in
-numpy; ManiSkill's per-step small-tensor code is the larger part of a PegInsertionSide-v1 step.
+numpy; ManiSkill's per-step small-tensor code is the larger part of a PegInsertionSide-v1 step. The
+physics of a step is ManiSkill's own (``simulate_control_step``); see ``step`` for what is replaced.
 """
 from __future__ import annotations
 
@@ -40,6 +41,7 @@ from mani_skill.utils.structs import Pose
 
 from platform.tasks.complex_peg_hole.env import (INSERTED_DEPTH, PEG_TABLE_MARGIN, ComplexPegHoleEnv, rotation_3x3,
                                                  rotation_4x4, translation_4x4)
+from platform.tasks.maniskill_internals import count_control_step, episode_rngs, physx_object, simulate_control_step
 from platform.tasks.peg_insertion import ALIGN_ANGLE_TOLERANCE, stage_indicators
 
 MANISKILL_SCALE = 0.1  # pd_ee_delta_pose: an action of 1 is 0.1 m / 0.1 rad
@@ -94,11 +96,11 @@ class ComplexPegInsertionEnv(ComplexPegHoleEnv):
     # -- episode start: hole from ComplexPegHole-v1, peg in hand near the opening --------------------
     def _after_reconfigure(self, options):
         super()._after_reconfigure(options)
-        self.px_robot = self.agent.robot._objs[0]
+        # PhysX's own objects: the numpy step reads and drives them directly (see the module docstring)
+        self.px_robot = physx_object(self.agent.robot)
         self.ik_model = self.px_robot.create_pinocchio_model()
-        self.px_tcp = self.agent.tcp._objs[0]
-        self.px_peg = self.peg._objs[0].find_component_by_type(sapien.physx.PhysxRigidDynamicComponent)
-        self.px_box = self.box._objs[0]
+        self.px_tcp = physx_object(self.agent.tcp)
+        self.px_peg = physx_object(self.peg).find_component_by_type(sapien.physx.PhysxRigidDynamicComponent)
         self.arm_mask = np.array([1] * 7 + [0, 0], dtype=np.int32)
         self.arm_limits = np.concatenate([joint.limit for joint in self.px_robot.active_joints[:7]])
         kinematics = self.agent.controller.controllers["arm"].kinematics
@@ -112,7 +114,7 @@ class ComplexPegInsertionEnv(ComplexPegHoleEnv):
 
     def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
         low, high = options.get("perturbation") or (0.0, 1.0)
-        rng = self._batched_episode_rng[0]
+        rng = episode_rngs(self)[0]
         magnitude = low + (high - low) * rng.uniform(size=5)
         dy, dz, tilt_y, tilt_z, roll = magnitude * np.where(rng.uniform(size=5) < 0.5, -1.0, 1.0)
         turn = (rotation_4x4("y", tilt_y * self.max_tilt) @ rotation_4x4("z", tilt_z * self.max_tilt)
@@ -232,7 +234,7 @@ class ComplexPegInsertionEnv(ComplexPegHoleEnv):
 
     def _cache_episode(self, peg_start: np.ndarray) -> None:
         """What stays fixed in an episode, for the numpy step."""
-        box = self.px_box.pose.to_transformation_matrix()
+        box = self.box.pose.sp.to_transformation_matrix()
         hole_offset = _pose_matrix(self.box_hole_offsets.p[0].cpu().numpy(), self.box_hole_offsets.q[0].cpu().numpy())
         self.hole = box @ hole_offset
         self.hole_inv = np.linalg.inv(self.hole)
@@ -293,8 +295,8 @@ class ComplexPegInsertionEnv(ComplexPegHoleEnv):
         self.tcp_target = target
         if self.accumulates:
             pose = sapien.Pose(target)
-            self.agent.controller.controllers["arm"]._target_pose = Pose.create_from_pq(
-                torch.as_tensor(pose.p, dtype=torch.float32)[None], torch.as_tensor(pose.q, dtype=torch.float32)[None])
+            raw = torch.as_tensor(np.r_[pose.p, pose.q], dtype=torch.float32)[None]  # float32 already: exact
+            self.agent.controller.controllers["arm"].set_state({"target_pose": raw})
 
     def _bounded(self, target: np.ndarray, tcp: np.ndarray) -> np.ndarray:
         """``target`` pulled back to within max_lead (m) and max_lead_rad of ``tcp``: the lead, times the
@@ -309,22 +311,20 @@ class ComplexPegInsertionEnv(ComplexPegHoleEnv):
             target[:3, :3] = Rotation.from_rotvec(turn * (self.max_lead_rad / angle)).as_matrix() @ tcp[:3, :3]
         return target
 
-    def _step_action(self, action):
-        """ManiSkill's control step with the arm's targets from ``_arm_targets`` and the gripper closed."""
+    def _control_step(self, action) -> None:
+        """ManiSkill's control step with the arm's targets from ``_arm_targets`` and the gripper closed:
+        the targets are set here, in place of the controller's, then ManiSkill runs the physics steps
+        (the agent's own balancing of the arm's weight, then ``_before_simulation_step``, at each)."""
         targets = self._arm_targets(np.asarray(action, dtype=np.float64).reshape(-1)[:7])
         for joint, target in zip(self.arm_px_joints, targets):
             joint.set_drive_target(target)
         for joint in self.finger_px_joints:
             joint.set_drive_target(CLOSED)
-        self._before_control_step()
-        for _ in range(self._sim_steps_per_control):
-            self.agent.before_simulation_step()  # the arm's own weight, balanced as ManiSkill does
-            self._carry_the_peg()
-            self._before_simulation_step()
-            self.scene.step()
-            self._after_simulation_step()
-        self._after_control_step()
-        return action
+        simulate_control_step(self)
+
+    def _before_simulation_step(self):
+        self._carry_the_peg()
+        super()._before_simulation_step()  # then the hooks (PhysicsStepHooks): the haptics' samples
 
     def _carry_the_peg(self) -> None:
         """Adds the joint torques that hold the peg's weight while it is in the hand, as a Franka
@@ -351,7 +351,7 @@ class ComplexPegInsertionEnv(ComplexPegHoleEnv):
     # -- what the agent sees and is paid ----------------------------------------------------------
     def insertion_features(self, peg: np.ndarray, tcp: np.ndarray) -> np.ndarray:
         """The FEATURES numbers appended to the state (positions in cm, angles in rad), from the peg's
-        world pose ``peg`` and the TCP's root-frame pose ``tcp``; README "CPU tier" lists them."""
+        world pose ``peg`` and the TCP's root-frame pose ``tcp``; docs/cpu_tier.md lists them."""
         in_hole = self.hole_inv @ peg
         head = (in_hole @ self.head_local)[:3]
         peg_rot = in_hole[:3, :3]
@@ -408,15 +408,19 @@ class ComplexPegInsertionEnv(ComplexPegHoleEnv):
         return False, float((lateral_term + alignment + depth) / 3), stages
 
     def step(self, action):
-        self._step_action(self._scaled(action))
-        self._elapsed_steps += 1
+        """ManiSkill's step, in numpy for one CPU env: the same physics (``simulate_control_step``, which is
+        the _step_action of BaseEnv without an action), then observation, reward and success from PhysX's
+        poses instead of ManiSkill's batched torch evaluate/get_obs/get_reward, the larger part of a step
+        (module docstring). ManiSkill has no public call that runs a control step's physics alone."""
+        self._control_step(self._scaled(action))
+        count_control_step(self)
         state, peg = self._numpy_state()
         success, reward, stages = self._outcome(peg)
         if self.reward_mode == "sparse":
             reward = float(success)
         elif self.reward_mode == "normalized_dense":
             reward /= 1.0 + self.success_bonus
-        info = {"success": np.array([success]), "elapsed_steps": self._elapsed_steps.clone(),
+        info = {"success": np.array([success]), "elapsed_steps": self.elapsed_steps.clone(),
                 "object_id": self.object_ids, "annotations": self.annotations, **stages}
         return (state[None], np.array([reward], dtype=np.float32), np.array([success]), np.array([False]), info)
 

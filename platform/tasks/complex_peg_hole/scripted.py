@@ -14,37 +14,13 @@ import argparse
 import numpy as np
 import sapien
 
+from platform.tasks.complex_peg_hole.dataset import TIERS
 from platform.tasks.complex_peg_hole.env import rotation_4x4, translation_4x4
+from platform.tasks.servo import action_towards, pose_matrix, rotvec
 
-POS_SCALE, ROT_SCALE = 0.1, 0.1  # pd_ee_delta_pose: an action of 1 moves 0.1 m / turns 0.1 rad
-GAIN = 3.0  # > 1: the arm sags under the peg each step, a plain delta would leave that error
 KI = 0.3  # integral gain of the axis servo (per step), for the sag that the P part leaves
 INTEGRAL_LIMIT = 0.01  # m of summed lateral error: anti-windup
 PUSH_STEP = 0.003  # m advanced along the hole axis per control step once aligned
-
-
-def _matrix(pose) -> np.ndarray:
-    return pose.to_transformation_matrix()
-
-
-def _rotvec(rot: np.ndarray) -> np.ndarray:
-    from scipy.spatial.transform import Rotation
-
-    return Rotation.from_matrix(rot).as_rotvec()
-
-
-def _action_towards(tcp: np.ndarray, target: np.ndarray, max_step: float) -> tuple[np.ndarray, float, float]:
-    """The pd_ee_delta_pose action towards `target`, its distance and its turn (rad)."""
-    offset = target[:3, 3] - tcp[:3, 3]
-    distance = float(np.linalg.norm(offset))
-    if distance > max_step:
-        offset *= max_step / distance
-    turn = _rotvec(target[:3, :3] @ tcp[:3, :3].T)  # world-aligned, as the controller applies it
-    action = np.zeros(7, dtype=np.float32)
-    action[:3] = np.clip(GAIN * offset / POS_SCALE, -1, 1)
-    action[3:6] = np.clip(-GAIN * turn / ROT_SCALE, -1, 1)  # measured: +a turns the TCP by -a about world axes
-    action[6] = -1  # keep the gripper closed
-    return action, distance, float(np.linalg.norm(turn))
 
 
 def insert(env, seed: int, max_steps: int = 200) -> bool:
@@ -54,24 +30,18 @@ def insert(env, seed: int, max_steps: int = 200) -> bool:
     """
     env.reset(seed=seed)
     base = env.unwrapped
-    peg, tcp_link = base.peg._objs[0], base.agent.tcp._objs[0]
     half_length = float(base.peg_half_sizes[0, 0])
     # Grip the tail half, the peg's z up while the TCP's z points down (the hole frame's z is up).
     in_hand = sapien.Pose([half_length / 2, 0, 0], [0, 1, 0, 0])
-    previous = base._before_simulation_step
-    holding = {"on": True}
 
     def hold():
-        previous()
-        if holding["on"]:
-            peg.set_pose(tcp_link.entity_pose * in_hand)
+        base.peg.set_pose(base.agent.tcp.pose.sp * in_hand)
 
-    base._before_simulation_step = hold
+    stop_holding = base.add_physics_step_hooks(before=hold)
     close = np.array([0, 0, 0, 0, 0, 0, -1], dtype=np.float32)
     for _ in range(6):
         env.step(close)
-    holding["on"] = False
-    base._before_simulation_step = previous
+    stop_holding()
     return align_and_push(env, 6, max_steps)
 
 
@@ -93,18 +63,17 @@ class HoleServo:
     def __init__(self, base, line_up: bool = True, entered_push_step: float = PUSH_STEP, standoff: float = 0.03,
                  push_step: float = PUSH_STEP):
         self.base, self.entered_push_step, self.push_step = base, entered_push_step, push_step
-        self.peg, self.tcp_link = base.peg._objs[0], base.agent.tcp._objs[0]
         self.half_length = float(base.peg_half_sizes[0, 0])
-        goal = _matrix(base.goal_pose.sp)
+        goal = pose_matrix(base.goal_pose.sp)
         self.depth = float(base.hole_half_depths()[0])
         # A section with rotational symmetry enters at any of its equivalent rolls: aim at the nearest.
         period = float(base.symmetry_periods()[0])
         if period > 0:
-            tcp_now = _matrix(self.tcp_link.entity_pose)
-            grip = np.linalg.inv(_matrix(self.peg.pose)) @ tcp_now
+            tcp_now = pose_matrix(base.agent.tcp.pose.sp)
+            grip = np.linalg.inv(pose_matrix(base.peg.pose.sp)) @ tcp_now
             turns = range(-int(np.ceil(np.pi / period)), int(np.ceil(np.pi / period)) + 1)
             candidates = [goal @ rotation_4x4("x", k * period) for k in turns]
-            goal = min(candidates, key=lambda g: np.linalg.norm(_rotvec((g @ grip)[:3, :3] @ tcp_now[:3, :3].T)))
+            goal = min(candidates, key=lambda g: np.linalg.norm(rotvec((g @ grip)[:3, :3] @ tcp_now[:3, :3].T)))
         self.goal = goal
         self.tau = float(base.hole_clearances()[0])
         self.standoff = goal @ translation_4x4([-(self.depth + standoff), 0, 0])
@@ -113,13 +82,13 @@ class HoleServo:
         self.integral = np.zeros(2)
 
     def act(self) -> np.ndarray:
-        tcp_now = _matrix(self.tcp_link.entity_pose)
-        peg_now = _matrix(self.peg.pose)
+        tcp_now = pose_matrix(self.base.agent.tcp.pose.sp)
+        peg_now = pose_matrix(self.base.peg.pose.sp)
         grip = np.linalg.inv(peg_now) @ tcp_now  # re-measured: corrects slip in the fingers
         self.pushing_before_step = not self.lining_up
         if self.lining_up:
             # Phase 1: bring the peg onto the hole axis before the face, turned to the hole.
-            action, distance, turn = _action_towards(tcp_now, self.standoff @ grip, max_step=0.03)
+            action, distance, turn = action_towards(tcp_now, self.standoff @ grip, max_step=0.03)
             if distance < 0.002 and turn < 0.003:
                 self.lining_up = False
             return action
@@ -135,7 +104,7 @@ class HoleServo:
                    if aligned else 0.0)
         correction = np.array([advance, *(-KI * self.integral)])  # the P part is in _action_towards
         peg_target = self.goal @ translation_4x4([head[0] - goal_head_x, 0, 0]) @ translation_4x4(correction)
-        action, _, _ = _action_towards(tcp_now, peg_target @ grip, max_step=0.01)
+        action, _, _ = action_towards(tcp_now, peg_target @ grip, max_step=0.01)
         return action
 
 
@@ -145,9 +114,6 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     import gymnasium as gym
-
-    import platform.tasks.complex_peg_hole.env  # noqa: F401
-    from platform.tasks.complex_peg_hole.dataset import TIERS
 
     for tier in TIERS:
         env = gym.make("ComplexPegHole-v1", tier=tier, dataset_size=30_000, obs_mode="state",

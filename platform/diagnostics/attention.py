@@ -5,7 +5,7 @@ import numpy as np
 
 
 def plot_attention(trace: list):
-    """``trace``: (episode, attention (k,), |force| per frame (k,)) per step, from loop.evaluate."""
+    """``trace``: (episode, attention (k,), |force| per frame (k,)) per step, from evaluation.evaluate."""
     import matplotlib
 
     matplotlib.use("Agg")

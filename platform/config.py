@@ -1,0 +1,151 @@
+"""The composed config: where ``conf/`` is, how a job's config is built, and what an experiment declares.
+
+Everything that composes a config (the preflight, a job, the report, a benchmark, the demo recorder)
+asks this module, which imports nothing of the project above ``launch``. The schema of a composed
+job (what each value may be) is ``platform/schema.py``.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+from hydra import compose as hydra_compose, initialize_config_dir
+from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
+from hydra.core.global_hydra import GlobalHydra
+from hydra.core.override_parser.overrides_parser import OverridesParser
+from omegaconf import DictConfig, ListConfig, OmegaConf, open_dict
+
+from platform.launch import sweep_batch
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+CONF_DIR = REPO_ROOT / "conf"
+SWEEPS_DIR = REPO_ROOT / "sweeps"        # a method's Optuna search space: sweeps/<method>.yaml
+
+
+class UsageError(Exception):
+    """A bad command line; the message is one line and names the fix."""
+
+
+def group_options(group: str) -> list[str]:
+    """The options of a config group: the files in conf/<group>/."""
+    return sorted(p.stem for p in (CONF_DIR / group).glob("*.yaml"))
+
+
+# --- an experiment's design (conf/experiment/) -------------------------------------------------
+
+def experiment_pairs(experiment) -> list[tuple[str, str]]:
+    """The (method, ablation) pairs an experiment declares, in its order: its ablations for each
+    method, or the method's own list in ``ablations_of`` (a baseline without the curriculum ablation)."""
+    per_method = experiment.get("ablations_of") or {}
+    return [(m, a) for m in experiment.methods for a in per_method.get(m, experiment.ablations)]
+
+
+def outside_design(cfg) -> bool:
+    """True for a job of an experiment's sweep (methods x ablations) that its design leaves out."""
+    experiment = cfg.get("experiment")
+    return experiment is not None and (cfg.method.name, cfg.ablation.name) not in experiment_pairs(experiment)
+
+
+def experiment_matrix(experiment) -> dict[str, str]:
+    """An experiment's jobs as Hydra sweep parameters: its methods, its ablations, seeds 0..seeds-1.
+    A sweep is a product: the jobs of pairs outside ``experiment_pairs`` start, log nothing and end
+    (``outside_design``)."""
+    methods = list(experiment.methods)
+    ablations = list(dict.fromkeys(a for _, a in experiment_pairs(experiment)))
+    return {"method": ",".join(methods), "ablation": ",".join(ablations),
+            "seed": ",".join(str(s) for s in range(experiment.seeds))}
+
+
+def register_resolvers() -> None:
+    """``${sweep_batch:...}`` (conf/config.yaml), ``${experiment_matrix:...}`` (conf/experiment/),
+    ``${if_null:value,default}`` and ``${repo_root:}`` (conf/hydra/launcher/slurm.yaml)."""
+    if not OmegaConf.has_resolver("sweep_batch"):
+        OmegaConf.register_resolver("sweep_batch", sweep_batch)
+        OmegaConf.register_resolver("experiment_matrix", experiment_matrix)
+        OmegaConf.register_resolver("if_null", lambda value, default: default if value is None else value)
+        OmegaConf.register_resolver("repo_root", lambda: str(REPO_ROOT))
+
+
+# --- composing -----------------------------------------------------------------------------------
+
+def compose(overrides: list[str], return_hydra_config: bool = False) -> DictConfig:
+    """conf/config.yaml with ``overrides``, outside a running job; a bad override is a UsageError."""
+    register_resolvers()
+    GlobalHydra.instance().clear()
+    try:
+        with initialize_config_dir(config_dir=str(CONF_DIR)):
+            return hydra_compose(config_name="config", overrides=overrides, return_hydra_config=return_hydra_config)
+    except Exception as exc:  # Hydra's messages are multi-line; keep the first paragraph
+        paragraph = str(exc).strip().split("\n\n")[0] or type(exc).__name__
+        raise UsageError("bad override: " + " ".join(paragraph.split())) from exc
+    finally:
+        GlobalHydra.instance().clear()
+
+
+def plain(node):
+    """The config as plain values, interpolations resolved where they can be outside a job
+    (``${hydra:...}`` stays as written)."""
+    if isinstance(node, DictConfig):
+        out = {}
+        for key in node:
+            try:
+                out[key] = plain(node[key])
+            except Exception:  # an interpolation that only a running job can resolve
+                out[key] = OmegaConf.to_container(node, resolve=False)[key]
+        return out
+    if isinstance(node, ListConfig):
+        return [plain(item) for item in node]
+    return node
+
+
+def compose_job(overrides: list[str]):
+    """One job's config as the job sees it (no ``hydra`` node), its group choices and its launcher's values."""
+    cfg = compose(overrides, return_hydra_config=True)
+    choices, launcher = dict(cfg.hydra.runtime.choices), plain(cfg.hydra.launcher)
+    with open_dict(cfg):
+        del cfg["hydra"]
+    return cfg, choices, launcher
+
+
+def job_override_lists(overrides: list[str]) -> list[list[str]]:
+    """All jobs of a basic sweep (``seed=0,1 method=a,b``), each as its list of overrides."""
+    parsed = OverridesParser.create().parse_overrides(overrides)
+    jobs = BasicSweeper.split_arguments(parsed, max_batch_size=None)
+    return [job for batch in jobs for job in batch]
+
+
+# --- a method's lineage and the budget ---------------------------------------------------------
+
+def method_lineage(name: str) -> list[str]:
+    """The method and the methods its config builds on (its defaults list), the base first:
+    cgthwm -> ["tdmpc2", "cgthwm"]."""
+    path = CONF_DIR / "method" / f"{name}.yaml"
+    if not path.is_file():
+        raise UsageError(f"method.name={name!r} has no conf/method/{name}.yaml; pick the method with "
+                         f"method=NAME, one of {', '.join(group_options('method'))}")
+    defaults = OmegaConf.load(path).get("defaults", [])
+    bases = [d for d in defaults if isinstance(d, str) and d != "_self_"]
+    return [m for base in bases for m in method_lineage(base)] + [name]
+
+
+def apply_budget(cfg, overrides: list[str] = ()) -> None:
+    """The budget shrinks some method and curriculum values (e.g. SAC's learning_starts), in place.
+    A method gets the budget's values for the methods it builds on too (CG-THWM those of TD-MPC2).
+    A value the command line sets (``overrides``, e.g. ``method.num_elites=32``) beats the budget's.
+    The budget's other values are checked with the whole job (``schema.validate``)."""
+    budget = cfg.budget
+    for key in ("method_overrides", "curriculum_overrides"):
+        if not isinstance(budget.get(key), DictConfig):
+            raise UsageError(f"budget.{key} must be a mapping (conf/budget/{budget.get('name')}.yaml); write {key}: {{}}")
+    for method, values in budget.method_overrides.items():
+        if not isinstance(values, DictConfig):
+            raise UsageError(f"budget.method_overrides.{method} must be a mapping of method keys to values "
+                             f"(conf/budget/{budget.name}.yaml)")
+    explicit = {item.partition("=")[0].lstrip("+~") for item in overrides}
+
+    def unless_explicit(group: str, values) -> dict:
+        return {k: v for k, v in values.items() if f"{group}.{k}" not in explicit}
+
+    with open_dict(cfg):
+        for name in method_lineage(cfg.method.name):
+            cfg.method = OmegaConf.merge(cfg.method, unless_explicit("method", budget.method_overrides.get(name, {})))
+        cfg.curriculum = OmegaConf.merge(cfg.curriculum, unless_explicit("curriculum", budget.curriculum_overrides))
