@@ -25,8 +25,6 @@ from omegaconf import OmegaConf
 
 from agents.common.demos import DemoError, read_meta
 from platform.config import UsageError, compose
-from platform.tasks import TOY_ENVS, make_env
-from platform.tasks.maniskill import maniskill_kwargs
 
 # env id -> its scripted expert: a class built on the env, with reset() and act() -> action
 EXPERTS = {"PegInsertionSide-v1": "platform.tasks.expert:PegExpert",
@@ -133,6 +131,9 @@ def _write_group(group, key: str, value) -> None:
 def record(cfg, count: int, out: Path, seed: int) -> dict:
     """Records ``count`` successful expert episodes to ``out`` (.h5 and .json); returns a summary."""
     import h5py
+
+    from platform.tasks import TOY_ENVS, make_env  # ManiSkill loads with it: not for the preflight's check
+    from platform.tasks.maniskill import maniskill_kwargs
 
     maniskill = cfg.env.id not in TOY_ENVS
     env = make_env(cfg.env)

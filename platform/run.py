@@ -20,10 +20,7 @@ from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf, open_dict
 
 import agents
-from agents.common import fused
-from agents.common.allocator import keep_freed_memory
 from platform import cli, config, launch, sweep, tracking
-from platform.loop import train
 
 log = logging.getLogger("platform.run")
 config.register_resolvers()
@@ -66,7 +63,12 @@ def main(cfg: DictConfig) -> float:
     config.apply_budget(cfg, hydra_cfg.overrides.task)
     cli.check_job(cfg, hydra_cfg.runtime.choices)  # a job started without the preflight (a requeued one) too
     _, threads = launch.parallelism(launcher, cfg.launch.max_parallel, cfg.torch_threads)
+    # Here, not at the top: the preflight (below, in __main__) answers before torch and ManiSkill load.
     import torch
+
+    from agents.common import fused
+    from agents.common.allocator import keep_freed_memory
+    from platform.loop import train
 
     if threads:
         torch.set_num_threads(threads)

@@ -2,8 +2,8 @@
 import pytest
 from mlflow.tracking import MlflowClient
 
-from platform.config import UsageError
 from platform.cli import expand_aliases, expand_ranges, split_argv
+from platform.config import UsageError
 from tests.helpers import run_platform, sqlite_uri
 
 
@@ -141,3 +141,19 @@ def test_cgthwm_gets_the_budget_values_of_tdmpc2_which_it_builds_on():
     smoke = compose(["method=cgthwm", "budget=smoke"])
     apply_budget(smoke)
     assert smoke.method.haptic_dim == 32  # its own values on top
+
+
+def test_the_preflight_checks_a_sweep_without_loading_torch_or_maniskill(tmp_path):
+    """A command line's check (and its one-line error) costs ~1 s, not the seconds torch and
+    ManiSkill take to import: they load only once a job starts."""
+    import subprocess
+    import sys
+
+    from platform.config import REPO_ROOT
+
+    code = ("import sys; from platform import cli; "
+            f"cli.preflight(['method=sac,cgthwm', 'seed=0-1', 'env=insertion', 'tracking.uri={sqlite_uri(tmp_path / 'm.db')}']); "
+            "print(sorted(m for m in ('torch', 'mani_skill', 'sapien', 'matplotlib') if m in sys.modules))")
+    done = subprocess.run([sys.executable, "-c", code], cwd=REPO_ROOT, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip().splitlines()[-1] == "[]"

@@ -4,8 +4,6 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-import torch
-
 
 class CheckpointError(RuntimeError):
     pass
@@ -14,6 +12,8 @@ class CheckpointError(RuntimeError):
 def save_checkpoint(agent, path: Path, extra: dict | None = None) -> None:
     """Writes atomically: a crash mid-write leaves the previous checkpoint intact. ``extra``: the
     caller's own state (the loop's step), returned by load_checkpoint."""
+    import torch  # here, not at import: the preflight's check_readable runs without loading torch
+
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     partial = path.with_suffix(path.suffix + ".partial")
@@ -36,6 +36,8 @@ def check_readable(path: Path) -> None:
 def load_checkpoint(agent, path: Path, check_extra=None) -> dict:
     """Restores ``agent`` in place; returns the ``extra`` saved with it. ``check_extra(extra)``
     may raise CheckpointError before anything is restored."""
+    import torch
+
     path = Path(path)
     check_readable(path)
     try:
