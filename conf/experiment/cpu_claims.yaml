@@ -22,6 +22,7 @@ experiment:
     - {name: the curriculum helps, better: cgthwm/none, worse: cgthwm/curriculum}
     - {name: the world model beats model-free, better: cgthwm/none, worse: sac/none}
     - {name: TD-MPC2 beats model-free, better: tdmpc2/none, worse: sac/none}
+    - {name: CG-THWM beats TD-MPC2, better: cgthwm/none, worse: tdmpc2/none}   # the paper's central comparison
 tracking:
   experiment: ${experiment.name}
 hydra:
