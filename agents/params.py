@@ -187,9 +187,6 @@ class Demos(Params):
         return self
 
 
-BACKBONES = ("tdmpc", "tdmpc2")  # the world models a demo method builds on (conf/method/backbone/)
-
-
 class MoDemOnTDMPC(Demos, TDMPC):
     name: Literal["modem"]
     backbone: Literal["tdmpc"]

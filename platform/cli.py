@@ -119,13 +119,8 @@ def _int_keys(group_selection: tuple[str, ...]) -> frozenset[str]:
 
 def _check_backbone(overrides: list[str]) -> None:
     """``method.backbone`` belongs to the methods that have one (MoDem, DEMO³)."""
-    chosen = [o.partition("=")[2] for o in overrides if o.startswith(OPTION_KEYS["method.backbone"] + "=")]
-    if not chosen:
+    if not any(o.startswith(OPTION_KEYS["method.backbone"] + "=") for o in overrides):
         return
-    for value in ",".join(chosen).split(","):
-        if value not in group_options("method/backbone"):
-            raise UsageError(f"unknown method.backbone '{value}': choose one of "
-                             f"{', '.join(group_options('method/backbone'))} (files in conf/method/backbone/)")
     methods = [o.partition("=")[2] for o in overrides if o.partition("=")[0].lstrip("+~") == "method"]
     without = [m for m in (methods[-1].split(",") if methods else [compose([]).method.name])
                if m in AGENTS and not backbones(m)]
@@ -143,14 +138,19 @@ def _backbone_per_job(overrides: list[str]) -> list[str]:
             and "(" not in o else o for o in overrides]
 
 
-def _check_group_choices(job_overrides: list[str]) -> None:
-    for item in job_overrides:
+def _check_group_choices(overrides: list[str]) -> None:
+    """Each option chosen for a config group (or an option key such as method.backbone) is a file of it."""
+    option_names = {hydra_key: name for name, hydra_key in OPTION_KEYS.items()}
+    for item in overrides:
         key, _, value = item.partition("=")
         key = key.lstrip("+~")
-        if key in GROUPS and value not in group_options(key):
-            options = ", ".join(group_options(key))
-            raise UsageError(f"unknown {key} '{value}': choose one of {options} "
-                             f"(files in conf/{key}/)")
+        if (key not in GROUPS and key not in option_names) or not value or "(" in value:
+            continue  # not a group, a deletion, or a sweeper's own syntax
+        group = key.partition("@")[0]
+        for choice in value.split(","):
+            if choice not in group_options(group):
+                raise UsageError(f"unknown {option_names.get(key, key)} '{choice}': choose one of "
+                                 f"{', '.join(group_options(group))} (files in conf/{group}/)")
 
 
 def declared_matrix(group_selection: list[str], overrides: list[str]) -> list[str]:
@@ -258,7 +258,7 @@ def _preflight(argv: list[str]) -> tuple[list[str], list]:
     overrides, aliased = expand_aliases(option_overrides(overrides))
     group_selection = [o for o in overrides if o.partition("=")[0].lstrip("+~") in GROUPS
                        and "," not in o]
-    _check_group_choices(group_selection)
+    _check_group_choices(overrides)
     _check_backbone(overrides)
     _check_launcher(_launcher_choice(overrides))
     matrix = declared_matrix(group_selection, overrides)

@@ -14,7 +14,7 @@ from omegaconf import OmegaConf
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, model_validator
 
 from agents import AGENTS
-from agents.params import BACKBONES, Demos as DemoLearning, Fraction, NonNegative, NonNegativeInt, PARAMS, Positive, PositiveInt, backbones, fields
+from agents.params import Demos as DemoLearning, Fraction, NonNegative, NonNegativeInt, PARAMS, Positive, PositiveInt, backbones, fields
 from platform.config import CONF_DIR, group_options, method_lineage, plain
 from platform.curriculum import BUCKETS, Curriculum as CurriculumLogic, CURRICULUM_ENVS, curriculum_enabled
 
@@ -361,8 +361,8 @@ def _one_line(error: ValidationError, prefix: tuple, choices: dict) -> str:
     first = error.errors()[0]
     loc = list(prefix) + [str(p) for p in first["loc"]]
     if len(loc) > 1 and loc[0] == "method" and loc[1] in PARAMS:
-        del loc[1]  # the discriminators' tags (the method's name, its backbone), not keys
-        if loc[1:2] and loc[1] in BACKBONES:
+        method = loc.pop(1)  # the discriminators' tags (the method's name, its backbone), not keys
+        if loc[1:2] and loc[1] in backbones(method):
             del loc[1]
     key = ".".join(loc)
     message = first["msg"].removeprefix("Value error, ")
