@@ -7,11 +7,12 @@ defaults:
   - budget: smoke
   - tracking: embedded
   - override hydra/launcher: local   # where jobs run: local | parallel | slurm
+  - override hydra/sweeper: jobs     # a sweep's jobs, less those already finished (platform/job_sweeper.py) | study
   - _self_
 
 seed: 0
 device: auto               # torch device for the agent: auto (cuda when the job has a GPU) | cpu | cuda
-torch_threads: null        # null: torch's default, or cores // launch.max_parallel with hydra/launcher=parallel
+torch_threads: null        # null: the cores a job has (cores // launch.max_parallel with hydra/launcher=parallel); logged as used
 fused_kernels: auto        # the CPU C kernels (agents/common/fused.py): auto = where they build | on = fail without them | off = torch only
 resume: auto               # auto: skip jobs whose run finished, continue unfinished ones in the same run; never
 demos:                     # demonstrations, for the methods that learn from them (modem, demo3)

@@ -19,6 +19,8 @@ from agents.common.checkpoint import CheckpointError, check_readable
 from agents import AGENTS
 from agents.params import backbones, learns_from_demos
 from platform import tracking
+from platform.launch import parallelism
+from platform.progress import Job, dry_run, plan_jobs
 from platform.config import (CONF_DIR, UsageError, apply_budget, compose, compose_job, group_options,
                              OPTION_KEYS, job_override_lists, option_overrides, outside_design, plain)
 from platform.demos import DemoError, check as check_demos
@@ -231,20 +233,13 @@ def _launcher_choice(overrides: list[str]) -> str:
     return next(d["override hydra/launcher"] for d in defaults if "override hydra/launcher" in d)
 
 
-def _check_resumable(cfg, key: str, runs_by_key: dict) -> str:
-    """With resume=auto: 'finished', 'resume' or 'new' for this job; a run that cannot resume stops here."""
-    if cfg.resume != "auto":
-        return "new"
-    previous = tracking.resumable(runs_by_key.get(key, []))
-    if previous is None:
-        return "new"
-    if previous.info.status == "FINISHED":
-        return "finished"
-    if "checkpoint" in previous.data.tags:
-        _check_checkpoint(previous.data.tags["checkpoint"],
-                          f"run {previous.info.run_id} ({previous.info.run_name}) cannot resume; relaunch "
-                          "with resume=never to start it afresh")
-    return "resume"
+def _check_resumable(plan: list[Job]) -> None:
+    """A job that would continue a run whose checkpoint cannot be read stops here."""
+    for job in plan:
+        if job.plan == "resume" and "checkpoint" in job.previous.data.tags:
+            _check_checkpoint(job.previous.data.tags["checkpoint"],
+                              f"run {job.previous.info.run_id} ({job.previous.info.run_name}) cannot resume; "
+                              "relaunch with resume=never to start it afresh")
 
 
 def preflight(argv: list[str]) -> list[str]:
@@ -252,8 +247,9 @@ def preflight(argv: list[str]) -> list[str]:
     return _preflight(argv)[0]
 
 
-def _preflight(argv: list[str]) -> tuple[list[str], list]:
-    """The argv Hydra should see and the composed config of every job of the command."""
+def _preflight(argv: list[str], store: bool = True) -> tuple[list[str], list[list[str]], list, list[str]]:
+    """The argv Hydra should see, the command's jobs (each its overrides) and their composed configs,
+    and the overrides they came from. ``store``: also check that each job's tracking store is reachable."""
     flags, overrides = split_argv(argv)
     overrides, aliased = expand_aliases(option_overrides(overrides))
     group_selection = [o for o in overrides if o.partition("=")[0].lstrip("+~") in GROUPS
@@ -290,41 +286,71 @@ def _preflight(argv: list[str]) -> tuple[list[str], list]:
         if learns_from_demos(cfg.method.name) and not outside_design(cfg):
             _check_demos(cfg)
         uri = tracking.resolve_uri(cfg.tracking.uri)
-        if uri not in checked_uris:
+        if store and uri not in checked_uris:
             tracking.check_reachable(uri)
             checked_uris.add(uri)
         configs.append(cfg)
-    outside = sum(outside_design(cfg) for cfg in configs)
-    if outside:
-        print(f"preflight: {outside} of {len(configs)} jobs of the sweep (methods x ablations) are outside the "
-              "experiment's design (experiment.ablations_of): they end at once, without a run", file=sys.stderr)
-    # Every job is valid: now look up which have runs to skip or continue.
-    runs_by_experiment, commit = {}, tracking.git_commit()
-    plan = {"new": 0, "resume": 0, "finished": 0}
-    for cfg in configs:
-        where = (tracking.resolve_uri(cfg.tracking.uri), cfg.tracking.experiment)
-        if cfg.resume == "auto" and where not in runs_by_experiment:
-            runs_by_experiment[where] = tracking.find_runs(*where)
-        plan[_check_resumable(cfg, tracking.run_key(cfg, commit), runs_by_experiment.get(where, {}))] += 1
-    if plan["resume"] or plan["finished"]:
-        print(f"preflight: {len(jobs)} jobs: {plan['finished']} already finished (skipped), "
-              f"{plan['resume']} resume their runs, {plan['new']} new", file=sys.stderr)
-    return flags + overrides, configs
+    if len(jobs) > 1 and not ({"-m", "--multirun"} & set(flags)):  # seed=range(0,3), a comma list
+        flags = ["--multirun"] + flags
+    return flags + overrides, jobs, configs, overrides
 
 
-def run_preflight_or_exit(argv: list[str]) -> tuple[list[str], list[tuple[str, str]]]:
-    """The checked argv, and the MLflow parent runs (uri, run id) opened for a multirun of it: one
-    per experiment its jobs log to, found by ``tracking.multirun_key``, which every job is given."""
+INFO_FLAGS = {"-h", "--help", "--hydra-help", "-i", "--info", "-sc", "--shell-completion"}  # Hydra's; they run nothing
+
+
+def run_preflight_or_exit(argv: list[str]) -> tuple[list[str], list[tuple[str, str]], list[Job]]:
+    """The checked argv, the MLflow parent runs (uri, run id) opened for a multirun of it (one per
+    experiment its jobs log to, found by ``tracking.multirun_key``, which every job is given) and
+    the plan of its jobs. Hydra's help and info flags pass untouched (no store is opened);
+    ``--cfg job`` prints each job's config as it runs (its budget applied) and ``--dry-run`` the plan
+    with its cost, and both exit, launching nothing."""
+    flags = split_argv(argv)[0]
+    cfg_flag = next((flags[i + 1] for i, f in enumerate(flags[:-1]) if f in ("-c", "--cfg")), None)
+    if INFO_FLAGS & set(flags) or cfg_flag == "hydra":
+        return argv, [], []
     try:
-        argv, configs = _preflight(argv)
-        runs = [cfg for cfg in configs if not outside_design(cfg)]  # the others end at once, without a run
+        if cfg_flag is not None:
+            print_job_configs(*_preflight(argv, store=False)[1:3], cfg_flag, resolve="--resolve" in flags)
+            raise SystemExit(0)
+        argv, jobs, configs, overrides = _preflight(argv)
+        plan = plan_jobs(jobs, configs, overrides, tracking.git_commit())
+        _check_resumable(plan)
+        _say_plan(plan)
+        if "--dry-run" in argv:
+            launcher = _launcher_choice(argv)
+            at_once, threads = parallelism(launcher, configs[0].launch.max_parallel, configs[0].torch_threads)
+            print(dry_run(plan, 1 if launcher == "local" else at_once, threads))  # local: one after another
+            raise SystemExit(0)
+        runs = [cfg for cfg in configs if not outside_design(cfg)]  # the others are not launched
         if len(configs) < 2 or not runs:  # a single job stays top-level (a study's has a parent of its own)
-            return argv, []
+            return argv, [], plan
         commit = tracking.git_commit()
         key = tracking.multirun_key(argv, commit)
         command = " ".join(a for a in argv if not a.startswith("-"))
         parents = tracking.open_multirun_parents(runs, key, command, commit)
-        return [*argv, f"tracking.multirun_key='{key}'"], parents
+        return [*argv, f"tracking.multirun_key='{key}'"], parents, plan
     except (UsageError, tracking.TrackingUnavailable) as exc:
         print(f"error: {exc}", file=sys.stderr)
         raise SystemExit(2)
+
+
+def _say_plan(plan: list[Job]) -> None:
+    states = [job.plan for job in plan]
+    if "outside" in states:
+        print(f"preflight: {states.count('outside')} of {len(plan)} jobs of the sweep (methods x ablations) are "
+              "outside the experiment's design (experiment.ablations_of): not launched", file=sys.stderr)
+    if "resume" in states or "finished" in states:
+        print(f"preflight: {len(plan)} jobs: {states.count('finished')} already finished (not launched), "
+              f"{states.count('resume')} resume their runs, {states.count('new')} new", file=sys.stderr)
+
+
+def print_job_configs(jobs: list[list[str]], configs: list, which: str, resolve: bool) -> None:
+    """``--cfg job``: each job's config as the job runs it, after its budget (Hydra's own print comes
+    before the budget's values, which the job applies when it starts)."""
+    if which != "job":
+        raise UsageError(f"--cfg {which}: the job part Hydra prints comes before the budget applies; "
+                         "use --cfg job (what runs) or --cfg hydra")
+    for job, cfg in zip(jobs, configs):
+        if len(jobs) > 1:
+            print(f"# job: {' '.join(job)}")
+        print(OmegaConf.to_yaml(OmegaConf.create(plain(cfg)) if resolve else cfg), end="")

@@ -6,6 +6,8 @@ job (what each value may be) is ``platform/schema.py``.
 """
 from __future__ import annotations
 
+import difflib
+import re
 from pathlib import Path
 
 from hydra import compose as hydra_compose, initialize_config_dir
@@ -90,9 +92,33 @@ def compose(overrides: list[str], return_hydra_config: bool = False) -> DictConf
             return hydra_compose(config_name="config", overrides=overrides, return_hydra_config=return_hydra_config)
     except Exception as exc:  # Hydra's messages are multi-line; keep the first paragraph
         paragraph = str(exc).strip().split("\n\n")[0] or type(exc).__name__
+        unknown = UNKNOWN_KEY.search(paragraph)
+        if unknown:  # Hydra suggests +key=value, which adds a key that nothing reads (the schema refuses it)
+            raise UsageError(_unknown_key(unknown.group(1), overrides, return_hydra_config)) from None
         raise UsageError("bad override: " + " ".join(paragraph.split())) from exc
     finally:
         GlobalHydra.instance().clear()
+
+
+UNKNOWN_KEY = re.compile(r"Could not override '([^']+)'")
+
+
+def _unknown_key(key: str, overrides: list[str], return_hydra_config: bool) -> str:
+    others = [o for o in overrides if o.partition("=")[0].lstrip("+~") != key]
+    parent, _, leaf = key.rpartition(".")
+    siblings = [k.rpartition(".")[2] for k in _keys(compose(others, return_hydra_config)) if k.rpartition(".")[0] == parent]
+    close = difflib.get_close_matches(leaf, siblings, n=1, cutoff=0.7)
+    hint = f"did you mean {parent + '.' if parent else ''}{close[0]}?" if close else "check its spelling"
+    return f"{key}: no such key in the config; {hint} (`python -m platform.run --cfg job` prints a job's keys)"
+
+
+def _keys(node, prefix: str = "") -> list[str]:
+    keys = []
+    for key in node:
+        value = node._get_node(key)
+        name = f"{prefix}{key}"
+        keys += _keys(value, name + ".") if isinstance(value, DictConfig) else [name]
+    return keys
 
 
 def plain(node):

@@ -2,9 +2,9 @@
 
 Hydra's launchers do the launching (``conf/hydra/launcher/``): ``local`` runs jobs one after another
 in this process, ``parallel`` runs them as processes on this machine through submitit, ``slurm``
-submits them to SLURM through submitit. This module only derives how many run at once and how many
-threads each gets, and turns SIGTERM / SIGUSR2 (preemption, a time limit, ``scancel``) into a
-checkpoint at the next step boundary.
+submits them to SLURM through submitit (``platform/job_sweeper.py`` hands them a sweep's jobs). This
+module derives how many run at once and how many threads each gets, and ``StopRequest`` turns
+SIGTERM / SIGUSR2 (preemption, a time limit, ``scancel``) into a checkpoint at the next step boundary.
 """
 from __future__ import annotations
 
@@ -20,12 +20,14 @@ def cores() -> int:
     return len(os.sched_getaffinity(0))
 
 
-def parallelism(launcher: str, max_parallel: int | None, torch_threads: int | None) -> tuple[int | None, int | None]:
-    """(jobs at once, torch threads per job). On a shared machine, null values split the cores:
-    max_parallel = cores // torch_threads, torch_threads = cores // max_parallel. Elsewhere both stay
-    as given (null: torch's default threads; SLURM's own array limit)."""
+def parallelism(launcher: str, max_parallel: int | None, torch_threads: int | None) -> tuple[int | None, int]:
+    """(jobs at once, torch threads per job). Null values split the cores this process may use between
+    the jobs that share them: with ``parallel``, max_parallel = cores // torch_threads and torch_threads
+    = cores // max_parallel; elsewhere a job has its cores to itself (``local`` runs one at a time, a
+    SLURM task gets its own allocation), so torch_threads = cores and max_parallel stays as given (SLURM's
+    array limit). torch's own default counts the machine's cores, not the allocation's."""
     if launcher not in PARALLEL_LAUNCHERS:
-        return max_parallel, torch_threads
+        return max_parallel, torch_threads or cores()
     if max_parallel is None:
         max_parallel = max(1, cores() // (torch_threads or 1))
     if torch_threads is None:

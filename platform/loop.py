@@ -138,17 +138,19 @@ def train(cfg: DictConfig, run, stop, prune=None) -> float:
                     raise checkpoints.stop_here(stop.signum, step, eval_due=True)
                 perf = stats.end_interval()
                 run.log_metrics(perf, step)
-                eta = stats.eta_s(step)
-                run.set_tags({"last_step": step, "eta_s": int(eta), "heartbeat": int(time.time())})
+                progress = stats.progress(step)
+                run.set_tags(progress)
                 run.flush()
                 log.info("%s step %d/%d | %.1f steps/s | eval success %.2f return %.1f (holding still: %.1f) | ETA %s",
                          tag, step, budget.total_steps, perf["perf/env_steps_per_s"], eval_metrics["eval/success_once"],
-                         eval_metrics["eval/return"], still["eval/return"], clock(eta))
+                         eval_metrics["eval/return"], still["eval/return"], clock(progress["eta_s"]))
                 stats.start_interval()
                 if prune is not None and step < budget.total_steps and prune(step, eval_metrics):
                     log.info("%s step %d: pruned by the study", tag, step)
                     checkpoints.save(step)
                     break
+            elif stats.progress_due(cfg.tracking.progress_every_s):  # for status and the sweep's live table
+                run.set_tags(stats.progress(step))
 
             if stop.signum is not None:  # stop_here writes the checkpoint: once, not twice on a due step
                 raise checkpoints.stop_here(stop.signum, step)

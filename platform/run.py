@@ -20,11 +20,12 @@ from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf, open_dict
 
 import agents
-from platform import cli, config, launch, sweep, tracking
+from platform import cli, config, job_sweeper, launch, progress, sweep, tracking
 
 log = logging.getLogger("platform.run")
 config.register_resolvers()
 Plugins.instance().register(sweep.StudySweeper)  # hydra/sweeper=study, without a hydra_plugins package
+Plugins.instance().register(job_sweeper.JobSweeper)  # hydra/sweeper=jobs, every other sweep's
 
 
 def _device(requested: str) -> str:
@@ -70,8 +71,8 @@ def main(cfg: DictConfig) -> float:
     from agents.common.allocator import keep_freed_memory
     from platform.loop import train
 
-    if threads:
-        torch.set_num_threads(threads)
+    torch.set_num_threads(threads)
+    cfg.torch_threads = threads  # logged as the job's param: what it ran with, not null
     keep_freed_memory()
     try:
         fused.configure(cfg.fused_kernels)
@@ -95,7 +96,7 @@ def main(cfg: DictConfig) -> float:
         "hydra_job_num": hydra_cfg.job.num if multirun else 0,
         "hydra_sweep_dir": hydra_cfg.sweep.dir if multirun else "",
         "hydra_output_dir": hydra_cfg.runtime.output_dir, "overrides": " ".join(task_overrides),
-        "total_steps": cfg.budget.total_steps, "device": cfg.device, "torch_threads": torch.get_num_threads(),
+        "total_steps": cfg.budget.total_steps, "device": cfg.device, "torch_threads": threads,
         "job_id": OmegaConf.select(hydra_cfg, "job.id", default=""),  # SLURM's <array>_<task> under submitit
     }
     trial = sweep.TrialReporter(cfg.trial, hydra_cfg.sweeper.pruner) if cfg.trial.number is not None else None
@@ -145,17 +146,15 @@ def main(cfg: DictConfig) -> float:
         run.set_tags({"optuna_state": "PRUNED" if trial.pruned else "COMPLETE"})
     run.finish("FINISHED")
     uri = tracking.resolve_uri(cfg.tracking.uri)
-    ui = f"mlflow ui --backend-store-uri {uri}" if uri.startswith("sqlite") else f"open {uri}"
-    log.info("run %s finished in experiment '%s' | browse: %s | figures: make figures EXPERIMENT=%s "
-             "-> reports/figures/index.md", run.run_id, cfg.tracking.experiment, ui,
-             cfg.tracking.experiment)
+    log.info("run %s finished in experiment '%s' | %s | %s", run.run_id, cfg.tracking.experiment,
+             progress.run_address(uri, run.client.get_run(run.run_id)), progress.next_steps(uri, cfg.tracking.experiment))
     if launcher != "local":  # submitit's one job per process; the local launcher may run another job next
         _fast_exit()
     return success
 
 
 if __name__ == "__main__":
-    argv, parents = cli.run_preflight_or_exit(sys.argv[1:])
+    argv, parents, job_sweeper.JobSweeper.plan = cli.run_preflight_or_exit(sys.argv[1:])
     sys.argv = sys.argv[:1] + argv
     status = "FAILED"
     try:

@@ -220,6 +220,7 @@ class Tracking(Group):
     uri: str | None
     experiment: Annotated[str, Field(min_length=1)]
     flush_every_s: NonNegative
+    progress_every_s: Positive
     log_checkpoints: bool
     system_metrics_every_s: NonNegative
     multirun_key: str | None

@@ -1,10 +1,12 @@
 """``python -m platform.status``: the run matrix, read from MLflow alone (a sqlite store or a server).
 
 Rows are method / ablation, columns seeds; each cell is the newest run of that job: finished,
-running (last step, ETA), failed (its error is listed below the table), killed, or missing, with its
-last evaluation success. ``--sweep DIR`` takes the jobs a Hydra sweep directory declares (its
-multirun.yaml), so jobs that never started show as missing; without it the matrix is every
-method / ablation and seed found in the experiment. ``--missing`` prints, one job a line, the
+running (last step, ETA), failed (its error is listed below the table), killed, with its last
+evaluation success. A cell the experiment declares (conf/experiment/) that has no run is missing;
+in an experiment without a declaration, a cell no job was launched for stays blank (-).
+``--sweep DIR`` shows the jobs a Hydra sweep directory declares (its multirun.yaml) as the sweep
+itself does, a row each, matched to runs by run key; ``--watch`` redraws that table until the sweep
+ends (a SLURM sweep's jobs report only through the store). ``--missing`` prints, one job a line, the
 overrides that relaunch every job that is missing, failed or killed (``resume=auto`` then skips
 what finished and continues what has a checkpoint):
 
@@ -20,8 +22,9 @@ from pathlib import Path
 
 from omegaconf import OmegaConf
 
-from platform import tracking
-from platform.config import apply_budget, compose, job_override_lists
+from platform import progress, tracking
+from platform.config import UsageError, apply_budget, compose, compose_job, experiment_pairs, group_options, \
+    job_override_lists
 
 
 @dataclass
@@ -31,32 +34,30 @@ class Cell:
     seed: str
     overrides: list[str]      # what relaunches this job
     run: object | None = None
+    declared: bool = True     # the experiment's design has this cell (so without a run it is missing)
 
     @property
     def state(self) -> str:
         if self.run is None:
-            return "missing"
+            return "missing" if self.declared else "-"
         return {"FINISHED": "finished", "RUNNING": "running", "SCHEDULED": "running", "FAILED": "failed",
                 "KILLED": "killed"}[self.run.info.status]
 
     def text(self) -> str:
         if self.run is None:
-            return "missing"
+            return self.state
         tags, metrics = self.run.data.tags, self.run.data.metrics
         success = metrics.get("eval/success_once")
         parts = [self.state]
         if self.state in ("running", "killed") and "last_step" in tags:
             parts.append(f"{tags['last_step']}/{tags.get('total_steps', '?')}")
-        if self.state == "running" and "eta_s" in tags:
+        if self.state == "running" and tags.get("eta_s"):
             parts.append(f"ETA {_duration(int(tags['eta_s']))}")
             if "heartbeat" in tags:
                 parts.append(f"({_duration(int(time.time()) - int(tags['heartbeat']))} ago)")
         if success is not None:
             parts.append(f"{success:.2f}")
         return " ".join(parts)
-
-
-MATRIX_KEYS = {"method", "ablation", "seed"}  # rows are method / ablation, columns seeds
 
 
 def _duration(seconds: int) -> str:
@@ -75,49 +76,84 @@ def _with_seed(overrides: list[str], seed: str) -> list[str]:
     return [f"seed={seed}" if o.partition("=")[0] == "seed" else o for o in overrides]
 
 
+def declared_cells(experiment: str) -> set[tuple[str, str]] | None:
+    """The (row, seed) cells conf/experiment/<experiment>.yaml declares; None without such a file."""
+    if experiment not in group_options("experiment"):
+        return None
+    design = compose([f"+experiment={experiment}"]).experiment
+    return {(f"{m} / {a}", str(seed)) for m, a in experiment_pairs(design) for seed in range(design.seeds)}
+
+
 def experiment_cells(client, experiment) -> list[Cell]:
-    """The newest run of each (method / ablation, seed) in the experiment; holes in that grid are missing."""
+    """The newest run of each (method / ablation, seed) in the experiment, on the grid of the rows and
+    seeds found and declared; a declared cell without a run is missing."""
     newest = {}
     for run in tracking.all_runs(client, experiment.experiment_id, tracking.JOB_RUNS):  # newest first
         tags = run.data.tags
         if "method" in tags and "seed" in tags:
             newest.setdefault((_row(tags), tags["seed"]), run)
-    seeds = sorted({seed for _, seed in newest}, key=int)
+    declared = declared_cells(experiment.name) or set()
+    grid = set(newest) | declared
+    seeds = sorted({seed for _, seed in grid}, key=int)
     cells = []
-    for row in sorted({row for row, _ in newest}):
-        sibling = next(run for (r, _), run in newest.items() if r == row)
+    for row in sorted({row for row, _ in grid}):
+        sibling = next((run for (r, _), run in newest.items() if r == row), None)
         for seed in seeds:
             run = newest.get((row, seed))
-            overrides = (run or sibling).data.tags.get("overrides", "").split()
-            cells.append(Cell(experiment.name, row, seed, overrides if run else _with_seed(overrides, seed), run))
+            if run is not None:
+                overrides = run.data.tags.get("overrides", "").split()
+            elif sibling is not None:
+                overrides = _with_seed(sibling.data.tags.get("overrides", "").split(), seed)
+            else:  # a declared row nothing ran for yet: relaunched by the experiment's command
+                method, _, ablation = row.partition(" / ")
+                overrides = [f"+experiment={experiment.name}", f"method={method}", f"ablation={ablation}", f"seed={seed}"]
+            cells.append(Cell(experiment.name, row, seed, overrides, run, (row, seed) in declared))
     return cells
 
 
-def sweep_cells(sweep_dir: Path, uri: str | None) -> list[Cell]:
-    """Every job the sweep declares, matched to the newest run launched with the same overrides."""
+def sweep_jobs(sweep_dir: Path, uri: str | None) -> list[progress.Job]:
+    """Every job the sweep declares (its multirun.yaml), planned as its launch planned it: run keys
+    at the commit the sweep ran at (its parent run's), the store of ``uri`` or each job's own."""
     declared = sweep_dir / "multirun.yaml"
     if not declared.is_file():
-        raise SystemExit(f"error: {declared} not found; pass the sweep directory Hydra printed "
-                         "(multirun/<date>/<time>)")
-    task_overrides = list(OmegaConf.load(declared).hydra.overrides.task)
-    # Keys the sweep varies besides the matrix's own axes: each value gets a row of its own.
-    swept = {o.partition("=")[0] for o in task_overrides if "," in o.partition("=")[2]} - MATRIX_KEYS
-    cells, runs_by_experiment = [], {}
-    for job in job_override_lists(task_overrides):
-        cfg = compose(job)
+        raise UsageError(f"{declared} not found; pass the sweep directory Hydra printed (multirun/<date>/<time>)")
+    overrides = [o for o in OmegaConf.load(declared).hydra.overrides.task
+                 if not o.startswith("tracking.multirun_key=")]
+    if uri:
+        overrides = [o for o in overrides if not o.startswith("tracking.uri=")] + [f"tracking.uri={uri}"]
+    jobs, configs = job_override_lists(overrides), []
+    for job in jobs:
+        cfg = compose_job(job)[0]
         apply_budget(cfg, job)
-        where = (tracking.resolve_uri(uri or cfg.tracking.uri), cfg.tracking.experiment)
-        if where not in runs_by_experiment:
-            client = tracking.open_client(where[0])
-            found = client.get_experiment_by_name(where[1])
-            newest = {}
-            for run in tracking.all_runs(client, found.experiment_id, tracking.JOB_RUNS) if found else []:
-                newest.setdefault(tuple(sorted(run.data.tags.get("overrides", "").split())), run)
-            runs_by_experiment[where] = newest
-        run = runs_by_experiment[where].get(tuple(sorted(job)))
-        row = " ".join([f"{cfg.method.name} / {cfg.ablation.name}"] + [o for o in job if o.partition("=")[0] in swept])
-        cells.append(Cell(cfg.tracking.experiment, row, str(cfg.seed), job, run))
-    return cells
+        configs.append(cfg)
+    return [job for job in progress.plan_jobs(jobs, configs, overrides, _sweep_commit(sweep_dir, configs))
+            if job.plan != "outside"]
+
+
+def _sweep_parent(sweep_dir: Path, where: set[tuple[str, str]]):
+    """The sweep's parent run (the one its jobs tagged with the directory), or None before any job started."""
+    for uri, name in where:
+        client = tracking.open_client(uri)
+        found = client.get_experiment_by_name(name)
+        for parent in tracking.all_runs(client, found.experiment_id, "tags.multirun_key != ''") if found else []:
+            tagged = parent.data.tags.get("hydra_sweep_dir")
+            if tagged and Path(tagged).resolve() == sweep_dir.resolve():
+                return parent
+    return None
+
+
+def _sweep_commit(sweep_dir: Path, configs: list) -> str:
+    """The git commit the sweep's jobs ran at: its parent run's, or this checkout's if none started."""
+    parent = _sweep_parent(sweep_dir, {(tracking.resolve_uri(c.tracking.uri), c.tracking.experiment) for c in configs})
+    return parent.data.tags["git_commit"] if parent is not None else tracking.git_commit()
+
+
+def _sweep_open(sweep_dir: Path, jobs: list[progress.Job]):
+    """Whether the sweep's parent run is open (its launcher may still start jobs), asked anew each time."""
+    def launching() -> bool:
+        parent = _sweep_parent(sweep_dir, {(j.uri, j.experiment) for j in jobs})
+        return parent is not None and parent.info.status == "RUNNING"
+    return launching
 
 
 def render(cells: list[Cell]) -> str:
@@ -141,36 +177,45 @@ def render(cells: list[Cell]) -> str:
     return "\n".join(lines)
 
 
-def relaunch_lines(cells: list[Cell]) -> list[str]:
-    return [" ".join(c.overrides) for c in cells if c.state in ("missing", "failed", "killed")]
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m platform.status", description=__doc__.split("\n\n")[0])
     parser.add_argument("--experiment", help="one MLflow experiment (default: every experiment in the store)")
-    parser.add_argument("--sweep", type=Path, help="a Hydra sweep directory: its declared jobs make the matrix")
+    parser.add_argument("--sweep", type=Path, help="a Hydra sweep directory: its declared jobs, a row each")
+    parser.add_argument("--watch", action="store_true", help="with --sweep: redraw its table until the sweep ends")
+    parser.add_argument("--every", type=float, default=10.0, help="seconds between reads with --watch")
     parser.add_argument("--tracking-uri", help="MLflow store or server (default: the embedded store)")
     parser.add_argument("--missing", action="store_true",
                         help="print the overrides that relaunch missing, failed and killed jobs, one job a line")
     args = parser.parse_args(argv)
+    if args.watch and args.sweep is None:
+        parser.error("--watch follows a sweep: pass --sweep multirun/<date>/<time>")
     try:
         if args.sweep is not None:
-            cells = sweep_cells(args.sweep, args.tracking_uri)
-        else:
-            uri = tracking.resolve_uri(args.tracking_uri)
-            tracking.check_reachable(uri)
-            client = tracking.open_client(uri)
-            experiments = client.search_experiments()
-            if args.experiment:
-                experiments = [e for e in experiments if e.name == args.experiment]
-                if not experiments:
-                    raise SystemExit(f"error: no experiment '{args.experiment}' in {uri}; "
-                                     "drop --experiment to see every experiment")
-            cells = [c for e in experiments for c in experiment_cells(client, e)]
-    except tracking.TrackingUnavailable as error:
+            jobs = sweep_jobs(args.sweep, args.tracking_uri)
+            if args.missing:
+                print("\n".join(" ".join(r.job.overrides) for r in progress.rows(jobs, in_sweep=False)
+                                if r.state in ("missing", "failed", "killed")))
+            elif args.watch:
+                progress.watch(jobs, args.every, _sweep_open(args.sweep, jobs))
+            else:
+                print(f"sweep {args.sweep}: {progress.summary(jobs, in_sweep=False)}")
+            return 0
+        uri = tracking.resolve_uri(args.tracking_uri)
+        tracking.check_reachable(uri)
+        client = tracking.open_client(uri)
+        experiments = client.search_experiments()
+        if args.experiment:
+            experiments = [e for e in experiments if e.name == args.experiment]
+            if not experiments:
+                raise SystemExit(f"error: no experiment '{args.experiment}' in {uri}; "
+                                 "drop --experiment to see every experiment")
+        cells = [c for e in experiments for c in experiment_cells(client, e)]
+    except (tracking.TrackingUnavailable, UsageError) as error:
         raise SystemExit(f"error: {error}")
+    except KeyboardInterrupt:  # --watch: stop watching; the jobs go on
+        return 0
     if args.missing:
-        print("\n".join(relaunch_lines(cells)))
+        print("\n".join(" ".join(c.overrides) for c in cells if c.state in ("missing", "failed", "killed")))
     else:
         print(render(cells) or "no runs yet")
     return 0

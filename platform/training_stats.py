@@ -1,15 +1,20 @@
 """What the loop logs about training itself: per episode its return, length, success and the mean
 of each update metric; per evaluation interval the env steps per second, the time of an update and
-of the evaluation; over the run, the time left."""
+of the evaluation; while it runs, its progress: the step, the recent rate and the time left."""
 from __future__ import annotations
 
+import math
 import time
+from collections import deque
+
+RATE_WINDOW_S = 300  # the ETA's rate: steps over the last five minutes, evaluations included (seeding
+                     # and warm-up run faster than learning: a rate since the start promises too early)
 
 
 class TrainingStats:
     def __init__(self, first_step: int, total_steps: int):
         self.first_step, self.total_steps = first_step, total_steps
-        self.started = time.perf_counter()
+        self.marks = deque([(time.perf_counter(), first_step - 1)])  # (time, step): the rate's window
         self._new_episode()
         self._new_interval()
 
@@ -65,13 +70,27 @@ class TrainingStats:
         """After an evaluation has been logged: the next interval starts now."""
         self._new_interval()
 
-    def eta_s(self, step: int) -> float:
-        elapsed = time.perf_counter() - self.started
-        return elapsed / (step - self.first_step + 1) * (self.total_steps - step)
+    def progress(self, step: int) -> dict:
+        """The job's progress at ``step``, as the run's tags: the rate over the last RATE_WINDOW_S
+        and the time left at that rate."""
+        now = time.perf_counter()
+        self.marks.append((now, step))
+        while len(self.marks) > 2 and now - self.marks[1][0] >= RATE_WINDOW_S:
+            self.marks.popleft()
+        then, step_then = self.marks[0]
+        rate = (step - step_then) / (now - then) if now > then else 0.0
+        eta = (self.total_steps - step) / rate if rate > 0 else math.nan
+        return {"last_step": step, "steps_per_s": round(rate, 2), "eta_s": "" if math.isnan(eta) else int(eta),
+                "heartbeat": int(time.time())}
+
+    def progress_due(self, every_s: float) -> bool:
+        return time.perf_counter() - self.marks[-1][0] >= every_s
 
 
-def clock(seconds: float) -> str:
-    """h:mm:ss"""
+def clock(seconds) -> str:
+    """h:mm:ss; "?" for an unknown time."""
+    if seconds in ("", None) or (isinstance(seconds, float) and math.isnan(seconds)):
+        return "?"
     minutes, secs = divmod(int(seconds), 60)
     hours, minutes = divmod(minutes, 60)
     return f"{hours}:{minutes:02d}:{secs:02d}"

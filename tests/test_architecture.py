@@ -13,8 +13,8 @@ FLOORS = (
     ("platform.config",),
     ("platform.tracking", "platform.curriculum", "platform.tasks"),
     ("platform.schema", "platform.demos", "platform.dataset", "platform.diagnostics", "platform.checkpoints",
-     "platform.sweep"),
-    ("platform.cli", "platform.loop", "platform.status", "platform.report"),
+     "platform.sweep", "platform.progress"),
+    ("platform.cli", "platform.loop", "platform.status", "platform.report", "platform.job_sweeper"),
     ("platform.run", "platform.bench"),
 )
 PARTS = {part: floor for floor, parts in enumerate(FLOORS, 1) for part in parts}

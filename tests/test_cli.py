@@ -62,7 +62,7 @@ def _all_runs(client):
     (["-m", "method=sac,nonexistent", "seed=0-1"], "unknown method 'nonexistent'"),
     (["env=nonexistent"], "unknown env"),
     (["tracking.uri=http://127.0.0.1:9"], "unreachable"),
-    (["not_a_key=3"], "+not_a_key=3"),
+    (["not_a_key=3"], "not_a_key: no such key in the config"),
     (["method=tdmpc2", "checkpoint.resume=/nonexistent/checkpoint.pt"], "does not exist"),
     (["method=tdmpc2", f"checkpoint.resume={__file__}"], "not a readable checkpoint"),
     (["method=sac", f"checkpoint.resume={__file__}"], "not a readable checkpoint"),
@@ -157,3 +157,43 @@ def test_the_preflight_checks_a_sweep_without_loading_torch_or_maniskill(tmp_pat
     done = subprocess.run([sys.executable, "-c", code], cwd=REPO_ROOT, capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     assert done.stdout.strip().splitlines()[-1] == "[]"
+
+
+def test_help_opens_no_store(tmp_path):
+    store = tmp_path / "help.db"
+    done = run_platform("--help", f"tracking.uri={sqlite_uri(store)}")
+    assert done.returncode == 0 and "== Configuration groups ==" in done.stdout
+    assert not store.exists()
+
+
+def test_cfg_job_prints_what_the_job_runs_after_its_budget(tmp_path):
+    store = tmp_path / "cfg.db"
+    done = run_platform("method=tdmpc2", "budget=cpu_hour", "method.batch_size=64", "--cfg", "job",
+                        f"tracking.uri={sqlite_uri(store)}")
+    assert done.returncode == 0, done.stderr
+    import yaml
+
+    printed = yaml.safe_load(done.stdout)
+    # cpu_hour shrinks TD-MPC2's search (conf/budget/cpu_hour.yaml); the command line beats the budget
+    assert (printed["method"]["num_samples"], printed["method"]["iterations"], printed["method"]["batch_size"]) == (128, 4, 64)
+    assert not store.exists()
+    refused = run_platform("--cfg", "all", f"tracking.uri={sqlite_uri(store)}")
+    assert refused.returncode == 2 and "use --cfg job (what runs) or --cfg hydra" in refused.stderr
+
+
+@pytest.mark.parametrize("override, message", [
+    ("budget.totl_steps=5", "budget.totl_steps: no such key in the config; did you mean budget.total_steps?"),
+    ("method.fooo=1", "method.fooo: no such key in the config; check its spelling"),
+])
+def test_an_unknown_key_is_named_with_its_nearest_key_not_a_plus(override, message, tmp_path):
+    with pytest.raises(UsageError, match=message.replace(".", r"\.").replace("?", r"\?")):
+        from platform.cli import preflight
+
+        preflight([override, f"tracking.uri={sqlite_uri(tmp_path / 'm.db')}"])
+
+
+def test_a_command_of_several_jobs_is_a_multirun(tmp_path):
+    from platform.cli import preflight
+
+    assert preflight(["seed=range(0,3)", f"tracking.uri={sqlite_uri(tmp_path / 'm.db')}"])[0] == "--multirun"
+    assert "--multirun" not in preflight(["seed=2", f"tracking.uri={sqlite_uri(tmp_path / 'm.db')}"])

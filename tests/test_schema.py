@@ -201,7 +201,7 @@ def test_the_paper_configs_pass(fresh_store):
     for argv in (["method=cgthwm", "env=complex_peg_hole", "budget=paper"], ["method=sac", "budget=laptop"],
                  ["method=tdmpc", "env=push_cube", "budget=cpu_hour"], ["method=ppo", "env=point_mass", "budget=toy"],
                  ["method=cgthwm", "env=point_mass_haptic", "budget=toy", "ablation=window_1"]):
-        checked, parents = cli.run_preflight_or_exit([*argv, f"tracking.uri={fresh_store}"])
+        checked, parents, _ = cli.run_preflight_or_exit([*argv, f"tracking.uri={fresh_store}"])
         assert checked == [*argv, f"tracking.uri={fresh_store}"] and parents == []  # one job: as given, no parent run
 
 

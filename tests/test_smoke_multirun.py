@@ -82,6 +82,44 @@ def test_progress_is_printed_per_evaluation(smoke_multirun):
     assert len(progress) == 8 and all("eval success" in line and "ETA" in line for line in progress)
 
 
+def test_the_sweep_ends_with_a_table_of_its_jobs_and_their_runs(smoke_multirun):
+    tmp, uri, _, runs, result = smoke_multirun
+    lines = result.stderr.splitlines()
+    start = lines.index(f"sweep {tmp / 'multirun'}: 4 jobs: 4 finished")
+    assert lines[start + 1].split() == ["job", "state", "step", "return", "success", "ETA", "run"]
+    table = lines[start + 2:start + 6]
+    assert [line.split("  ")[0] for line in table] == ["sac / none / seed 0", "sac / none / seed 1",
+                                                         "ppo / none / seed 0", "ppo / none / seed 1"]
+    assert all(" finished " in line and " 300/300 " in line for line in table)
+    addresses = {line.split()[-1].rpartition("/")[2] for line in table}
+    assert addresses == {r.info.run_id for r in runs}
+    hints = "\n".join(lines[start + 6:])
+    assert f"--backend-store-uri {uri}" in hints and f"TRACKING_URI={uri}" in hints  # not the default store
+
+
+def test_a_relaunch_starts_no_job_for_finished_runs(smoke_multirun):
+    tmp, uri, *_ = smoke_multirun
+    result = run_platform("-m", "method=sac,ppo", "seed=0-1", "budget=smoke", f"tracking.uri={uri}",
+                          f"hydra.sweep.dir={tmp / 'multirun'}")
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert "preflight: 4 jobs: 4 already finished (not launched), 0 resume their runs, 0 new" in result.stderr
+    assert "Launching" not in result.stderr + result.stdout  # Hydra's launcher was never called
+    assert f"sweep {tmp / 'multirun'}: 4 jobs: 4 skipped (finished)" in result.stderr
+
+
+def test_a_dry_run_lists_the_plan_and_estimates_it_from_the_finished_runs(smoke_multirun):
+    tmp, uri, client, runs, _ = smoke_multirun
+    result = run_platform("--dry-run", "method=sac,ppo", "seed=0-2", "budget=smoke", f"tracking.uri={uri}")
+    assert result.returncode == 0, result.stderr[-3000:]
+    lines = result.stdout.splitlines()
+    assert lines[0] == "dry run: 6 jobs: 2 to launch, 4 already finished; nothing is launched"
+    sac_new = next(line for line in lines if line.strip().startswith("sac / none / seed 2"))
+    assert "new" in sac_new and "300 steps" in sac_new and "median of 2 earlier runs" in sac_new
+    assert lines[-1].startswith("estimate for the 2 of 2 jobs with a measured rate:")
+    experiment = runs[0].info.experiment_id
+    assert len(client.search_runs([experiment], "tags.multirun_key != ''")) == 1  # no parent run opened for it
+
+
 def _expected_curves(client, runs, metric):
     """Mean and population std over seeds, straight from MLflow."""
     by_method = {}
