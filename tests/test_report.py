@@ -60,7 +60,7 @@ def fig6_store(tmp_path_factory):
     return uri, out / "fig6_ablations" / "paper", paths
 
 
-def test_curves_csv_holds_means_stds_and_seed_counts_over_the_known_curves(fig6_store):
+def test_curves_csv_holds_means_stds_intervals_and_seed_counts_over_the_known_curves(fig6_store):
     _, out, _ = fig6_store
     written = pd.read_csv(out / "fig6_ablations.csv")
     labels = {"none": "full method", "haptic": "w/o haptics", "curriculum": "w/o curriculum",
@@ -72,6 +72,10 @@ def test_curves_csv_holds_means_stds_and_seed_counts_over_the_known_curves(fig6_
         np.testing.assert_array_equal(curve.step, STEPS)
         np.testing.assert_allclose(curve["mean"], values.mean(axis=0), atol=1e-12)
         np.testing.assert_allclose(curve["std"], values.std(axis=0, ddof=0), atol=1e-12)
+        # the figure's shading: Student's t 95% interval of the mean over the seeds
+        half = scipy_stats.t.ppf(0.975, len(seeds) - 1) * values.std(axis=0, ddof=1) / np.sqrt(len(seeds))
+        np.testing.assert_allclose(curve["ci_high"] - curve["mean"], half, atol=1e-12)
+        np.testing.assert_allclose(curve["mean"] - curve["ci_low"], half, atol=1e-12)
         assert set(curve.n) == {len(seeds)} and set(curve.n_declared) == {5}
     tiers = pd.read_csv(out / "fig6_ablations_tiers.csv")
     hard = tiers[(tiers.tier == "hard") & (tiers.label == "full method")].sort_values("step")
@@ -142,7 +146,7 @@ def test_the_figure_draws_the_csv_with_cgthwm_on_top(fig6_store):
     per_row = {r.label: len(stats.row_runs(runs, r)) for r in design.rows}
     from platform.report import figures
 
-    fig = figures.curves_figure(design, {"success": summary}, per_row, "paper", "")
+    fig = figures.curves_figure(design, {"success": summary}, per_row, "paper", "", ylabel="success rate")
     ax = fig.axes[0]
     lines = {line.get_label(): line for line in ax.lines}
     assert set(lines) == {"full method (n = 5 of 5)", "w/o haptics (n = 4 of 5)", "w/o curriculum (n = 5 of 5)",
@@ -320,3 +324,20 @@ def test_an_export_redraws_the_same_figures_and_tables_without_the_store(fig6_st
                                                   sep="\t" if name.endswith(".md") else ","))
     with pytest.raises(data.ReportError, match="no exported runs"):
         data.ExportedSource(tmp_path)
+
+
+def test_a_run_without_the_params_the_curves_need_is_left_out_and_named(tmp_path):
+    """A run logged by hand (or by an older version) without budget.eval_every: the report draws the
+    others and says in one line which it left out and why."""
+    uri = sqlite_uri(tmp_path / "mlflow.db")
+    client = MlflowClient(uri)
+    experiment = client.create_experiment("fig4_complex_peg_hole")
+    for seed in range(2):
+        log_run(client, experiment, tags("cgthwm", "none", seed), params(), curves(0, seed))
+    bare = {k: v for k, v in params().items() if k != "budget.eval_every"}
+    log_run(client, experiment, tags("cgthwm", "none", 2), bare, curves(0, 2))
+    build.report(["fig4_complex_peg_hole"], data.MlflowSource(uri), tmp_path / "out", reps=200)
+    out = tmp_path / "out" / "fig4_complex_peg_hole" / "paper"
+    assert pd.read_csv(out / "fig4_complex_peg_hole.csv").groupby("label").n.max()["CG-THWM (ours)"] == 2
+    assert "left out, not drawn: 1 finished without budget.eval_every" in (out / "results.md").read_text()
+

@@ -9,8 +9,9 @@ beside holding still's), ``claims.{md,csv}`` (an experiment's declared claims),
 
 Curves: each run's evaluations are interpolated linearly onto a common grid (multiples of the
 coarsest ``budget.eval_every``, up to the longest budget), never extrapolated past a run's last
-evaluation; mean ± 1 std (ddof=0) over the runs present at each step. A row's runs: the newest
-FINISHED run per seed; failed, killed and unfinished runs are left out and counted.
+evaluation; the mean over the runs present at each step, shaded: ``stats.BAND`` (the CSVs also hold
+the std, ddof=0). A row's runs: the newest FINISHED run per seed; failed, killed and unfinished runs,
+and finished ones without the params the step grid needs, are left out and counted.
 """
 from __future__ import annotations
 
@@ -35,6 +36,8 @@ PROFILE_TAUS = np.linspace(0, 1, 101)
 def _left_out(table) -> str:
     counts = table.status.value_counts()
     found = [f"{counts[s]} {s.lower()}" for s in LEFT_OUT if s in counts]
+    lacking = table[(table.status == "FINISHED") & (table.lacks != "")]
+    found += [f"{n} finished without {lacks}" for lacks, n in lacking.lacks.value_counts().items()]
     return ("left out, not drawn: " + ", ".join(found)) if found else ""
 
 
@@ -67,7 +70,9 @@ def _write_curves(design: Design, runs, budget: str, out: Path, per_row: dict, t
     left_out = _left_out(runs.table)
     overall = stats.summarize(design, runs, f"eval/{SUCCESS}", grid)
     overall.to_csv(out / f"{design.name}.csv", index=False)
-    figure = figures.curves_figure(design, {"all tiers" if tiers else "": overall}, per_row, budget, left_out)
+    scope = ", all tiers" if tiers else ""
+    figure = figures.curves_figure(design, {"all tiers" if tiers else "": overall}, per_row, budget, left_out,
+                                   ylabel=f"evaluation success rate (eval/{SUCCESS}{scope})")
     paths = figures.save(figure, out / design.name) + [out / f"{design.name}.csv"]
     if RETURN in runs.curves and len(runs.curves[RETURN]):  # the return, beside holding still's
         returns = stats.summarize(design, runs, RETURN, grid)
@@ -75,14 +80,15 @@ def _write_curves(design: Design, runs, budget: str, out: Path, per_row: dict, t
         still = runs.curves.get(STILL_RETURN)
         floor = float(still.value.mean()) if still is not None and len(still) else None
         figure = figures.curves_figure(design, {"all tiers" if tiers else "": returns}, per_row, budget, left_out,
-                                       ylabel="evaluation return", ylim=None, floor=floor)
+                                       ylabel=f"evaluation return ({RETURN}{scope})", ylim=None, floor=floor)
         paths += figures.save(figure, out / f"{design.name}_return") + [out / f"{design.name}_return.csv"]
     if tiers:
         panels = {f"tier: {t}": stats.summarize(design, runs, f"eval/{t}/{SUCCESS}", grid) for t in tiers}
         for tier, summary in zip(tiers, panels.values()):
             summary.insert(0, "tier", tier)
         pd.concat(panels.values()).to_csv(out / f"{design.name}_tiers.csv", index=False)
-        figure = figures.curves_figure(design, panels, per_row, budget, left_out)
+        figure = figures.curves_figure(design, panels, per_row, budget, left_out,
+                                       ylabel=[f"evaluation success rate (eval/{t}/{SUCCESS})" for t in tiers])
         paths += figures.save(figure, out / f"{design.name}_tiers") + [out / f"{design.name}_tiers.csv"]
     return paths
 

@@ -13,7 +13,7 @@ from omegaconf import OmegaConf
 from agents import PAPER_METHOD
 from platform import tracking
 from platform.config import CONF_DIR, compose, experiment_pairs, group_options
-from platform.report.style import LINESTYLES, METHODS, VARIANT_COLOURS
+from platform.report.style import LINESTYLES, MARKERS, METHODS, VARIANT_COLOURS
 from platform.tiers import TIERS  # per-tier evaluation metrics: eval/<tier>/success_once
 
 SUCCESS = "success_once"  # the figures' success rate: an evaluation episode that succeeded at any step
@@ -37,6 +37,7 @@ class Row:
     colour: str
     linestyle: str  # a method's ablations, beside other methods, keep its colour and change the line
     on_top: bool  # CG-THWM's full method is drawn above the others
+    marker: str = "o"  # each row its own, so that no curve is told by its colour alone
 
 
 @dataclass
@@ -78,7 +79,8 @@ def make_rows(pairs: list[tuple[str, str]]) -> list[Row]:
             label = f"{style.label}, {_ablation_label(ablation)}"
         colour = style.colour if len(methods) > 1 else VARIANT_COLOURS[ablations.index(ablation) % len(VARIANT_COLOURS)]
         linestyle = LINESTYLES[own.index(ablation) % len(LINESTYLES)] if len(methods) > 1 else "-"
-        rows.append(Row(method, ablation, label, colour, linestyle, on_top=(method == PAPER_METHOD and ablation == "none")))
+        rows.append(Row(method, ablation, label, colour, linestyle, on_top=(method == PAPER_METHOD and ablation == "none"),
+                        marker=MARKERS[len(rows) % len(MARKERS)]))
     return rows
 
 
@@ -131,9 +133,15 @@ def client_for(uri: str):
 TABLE_COLUMNS = ["run_id", "status", "start_time", "end_time", "method", "ablation", "seed", "budget", "git_commit", "params"]
 
 
+NEEDED_PARAMS = ("budget.eval_every", "budget.total_steps")  # the curves' common step grid
+
+
 def _mark_used(table: pd.DataFrame) -> pd.DataFrame:
-    """A rerun of a seed replaces the older run: the newest finished run per (row, seed) is used."""
-    finished = table[table.status == "FINISHED"].sort_values("start_time", ascending=False)
+    """A rerun of a seed replaces the older run: the newest finished run per (row, seed) is used.
+    A finished run without the params the curves need (logged by hand, or by an older version) is
+    left out: ``lacks`` names what it lacks."""
+    table["lacks"] = table.params.map(lambda p: ", ".join(k for k in NEEDED_PARAMS if k not in p))
+    finished = table[(table.status == "FINISHED") & (table.lacks == "")].sort_values("start_time", ascending=False)
     newest = finished.drop_duplicates(["method", "ablation", "seed", "budget"]).run_id
     table["used"] = table.run_id.isin(set(newest))
     return table
@@ -179,7 +187,7 @@ class MlflowSource:
                            ignore_index=True)
         out.mkdir(parents=True, exist_ok=True)
         runs_path, metrics_path = out / EXPORTED_RUNS, out / EXPORTED_METRICS
-        table.drop(columns="used").assign(experiment=mlflow_experiment,
+        table.drop(columns=["used", "lacks"]).assign(experiment=mlflow_experiment,
                                           params=table.params.map(json.dumps)).to_csv(runs_path, index=False)
         points[["run_id", "key", "step", "value"]].to_csv(metrics_path, index=False)
         return runs_path, metrics_path

@@ -1,11 +1,14 @@
-"""The paper's figures: success rate against env steps (mean ± 1 std over seeds, steps in millions or thousands,
-one colour per method, CG-THWM on top), per tier where evaluated, and performance profiles."""
+"""The paper's figures: a metric against env steps (the mean over seeds, shaded: stats.BAND; steps in
+millions or thousands from 0; a colour, line style and marker per row, CG-THWM on top), per tier
+where evaluated, and performance profiles. Each figure's heading says the experiment, the budget and
+what is shaded; each row's legend entry its seeds."""
 from __future__ import annotations
 
 import numpy as np
 import pandas as pd
 
 from platform.report.data import Design
+from platform.report.stats import BAND
 
 
 def _pyplot():
@@ -34,31 +37,35 @@ def draw_curves(ax, design: Design, summary: pd.DataFrame, runs_per_row: dict[st
             ax.plot([], [], color=row.colour, linestyle=":", label=label)
             continue
         x = curve.step.to_numpy() / scale
-        ax.plot(x, curve["mean"], color=row.colour, linestyle=row.linestyle, label=label, zorder=zorder + 0.5,
-                linewidth=2.0 if row.on_top else 1.5)
-        ax.fill_between(x, curve["mean"] - curve["std"], curve["mean"] + curve["std"], color=row.colour,
-                        alpha=0.18, linewidth=0, zorder=zorder)
+        ax.plot(x, curve["mean"], color=row.colour, linestyle=row.linestyle, marker=row.marker, markersize=4,
+                label=label, zorder=zorder + 0.5, linewidth=2.0 if row.on_top else 1.5)
+        ax.fill_between(x, curve["ci_low"], curve["ci_high"], color=row.colour, alpha=0.15, linewidth=0,
+                        zorder=zorder)
     ax.set_xlabel(f"environment steps ({unit})")
+    ax.set_xlim(left=0)  # the first evaluation is at eval_every, not at 0: the axis still starts there
     if ylim is not None:
         ax.set_ylim(*ylim)
     ax.grid(alpha=0.3)
 
 
 def curves_figure(design: Design, panels: dict[str, pd.DataFrame], runs_per_row: dict[str, int],
-                  budget: str, left_out: str, ylabel: str = "success rate",
+                  budget: str, left_out: str, ylabel: str | list[str],
                   ylim: tuple[float, float] | None = (-0.03, 1.03), floor: float | None = None):
-    """One panel per entry of ``panels`` (title -> summary), a shared legend below; ``floor``: holding
-    still's value on the same evaluation episodes, drawn as a dashed line."""
+    """One panel per entry of ``panels`` (title -> summary), a shared legend below; ``ylabel``: the
+    metric (and tier) each panel shows, one for all or one per panel; ``floor``: holding still's value
+    on the same evaluation episodes, drawn as a dashed line."""
     plt = _pyplot()
     fig, axes = plt.subplots(1, len(panels), figsize=(6.4 * len(panels), 4.6), squeeze=False)
-    for ax, (title, summary) in zip(axes[0], panels.items()):
+    ylabels = [ylabel] * len(panels) if isinstance(ylabel, str) else ylabel
+    for ax, (title, summary), label in zip(axes[0], panels.items(), ylabels):
         draw_curves(ax, design, summary, runs_per_row, ylim)
         if floor is not None:
             ax.axhline(floor, color="0.4", linestyle="--", linewidth=1.0, label="holding still", zorder=1)
         ax.set_title(title)
-    axes[0][0].set_ylabel(ylabel)
+        ax.set_ylabel(label)
     heading = f"{design.figure + ': ' if design.figure else ''}{design.title} (budget={budget})"
-    fig.suptitle(heading + (f"\n{left_out}" if left_out else ""), fontsize=10)
+    fig.suptitle("\n".join([heading, f"mean over seeds (n per row in the legend); shaded: {BAND}"]
+                           + ([left_out] if left_out else [])), fontsize=9)
     handles, labels = axes[0][0].get_legend_handles_labels()
     order = np.argsort([0 if "(ours)" in lab else 1 for lab in labels], kind="stable")  # ours first
     ncol = min(len(labels), 2 * len(panels))  # two entries across per panel's width
@@ -79,7 +86,7 @@ def profiles_figure(design: Design, profiles: pd.DataFrame, runs_per_row: dict[s
             ax.plot([], [], color=row.colour, linestyle=":", label=label)
             continue
         ax.plot(profile.tau, profile.fraction, color=row.colour, linestyle=row.linestyle, label=label,
-                drawstyle="steps-post",
+                drawstyle="steps-post", marker=row.marker, markevery=10, markersize=4,
                 zorder=3 if row.on_top else 2)
         ax.fill_between(profile.tau, profile.low, profile.high, color=row.colour, alpha=0.15, linewidth=0,
                         step="post")

@@ -9,7 +9,8 @@ import pandas as pd
 
 from platform.report.data import CLAIM_METRICS, Design, Row, Runs
 
-STD_DDOF = 0  # the shaded band: the population std over seeds (ddof=0), defined for n = 1 too
+STD_DDOF = 0  # the tables' spread: the population std over seeds (ddof=0), defined for n = 1 too
+BAND = "95% CI of the mean over seeds (Student's t; none for a single seed)"  # the figures' shading
 
 
 def step_grid(used: pd.DataFrame) -> np.ndarray:
@@ -44,17 +45,24 @@ def curve_matrix(runs: Runs, row: Row, key: str, grid: np.ndarray) -> np.ndarray
 
 
 def summarize(design: Design, runs: Runs, key: str, grid: np.ndarray) -> pd.DataFrame:
-    """Per row and grid step: mean, std (ddof=0) and n over the row's runs; a row without runs has n = 0."""
+    """Per row and grid step: mean, std (ddof=0), the BAND (ci_low, ci_high) and n over the row's
+    runs; a row without runs has n = 0."""
+    from scipy.stats import t
+
     frames = []
     for row in design.rows:
         values = curve_matrix(runs, row, key, grid)
         n = np.isfinite(values).sum(axis=0)
+        empty = np.full(len(grid), np.nan)
         with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)  # a step no run reached: NaN
-            mean = np.nanmean(values, axis=0) if len(values) else np.full(len(grid), np.nan)
-            std = np.nanstd(values, axis=0, ddof=STD_DDOF) if len(values) else np.full(len(grid), np.nan)
+            warnings.simplefilter("ignore", RuntimeWarning)  # a step no run reached (or one run only): NaN
+            mean = np.nanmean(values, axis=0) if len(values) else empty
+            std = np.nanstd(values, axis=0, ddof=STD_DDOF) if len(values) else empty
+            sem = np.nanstd(values, axis=0, ddof=1) / np.sqrt(n) if len(values) else empty
+            half = np.where(n >= 2, t.ppf(0.975, np.maximum(n - 1, 1)) * sem, np.nan)
         frames.append(pd.DataFrame({"label": row.label, "method": row.method, "ablation": row.ablation,
-                                    "step": grid, "mean": mean, "std": std, "n": n, "n_declared": design.seeds}))
+                                    "step": grid, "mean": mean, "std": std, "ci_low": mean - half,
+                                    "ci_high": mean + half, "n": n, "n_declared": design.seeds}))
     return pd.concat(frames, ignore_index=True)
 
 
