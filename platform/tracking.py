@@ -37,6 +37,9 @@ NOT_IDENTITY = ("tracking", "checkpoint.path", "checkpoint.every", "resume", "la
 
 
 JOB_RUNS = "tags.run_key != ''"  # a filter for the runs of jobs: not a multirun's or a study's parent
+# MLflow 3's UI opens an experiment without this tag in its GenAI view (traces, prompts): ours are
+# classic ML experiments (runs, metrics, charts)
+EXPERIMENT_KIND = {"mlflow.experimentKind": "custom_model_development"}
 
 
 class TrackingUnavailable(Exception):
@@ -124,9 +127,11 @@ def experiment_id(client, name: str, uri: str) -> str:
 
     found = client.get_experiment_by_name(name)
     if found is not None:
+        if "mlflow.experimentKind" not in found.tags:  # one created before the tag, or by hand
+            _retrying(client.set_experiment_tag, found.experiment_id, *next(iter(EXPERIMENT_KIND.items())))
         return found.experiment_id
     try:
-        return client.create_experiment(name, artifact_location=_artifact_location(uri))
+        return client.create_experiment(name, artifact_location=_artifact_location(uri), tags=EXPERIMENT_KIND)
     except MlflowException:
         found = client.get_experiment_by_name(name)  # another job created it first
         if found is None:

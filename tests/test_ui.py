@@ -42,7 +42,9 @@ def served_multirun(tmp_path_factory):
 
 
 def test_a_multirun_is_one_parent_run_with_each_job_a_child(served_multirun):
-    _, _, _, runs, tmp = served_multirun
+    _, client, experiment, runs, tmp = served_multirun
+    # a classic ML experiment, which MLflow 3's UI opens on its runs (not its GenAI traces)
+    assert client.get_experiment(experiment).tags["mlflow.experimentKind"] == "custom_model_development"
     parents = [r for r in runs if "multirun_key" in r.data.tags]
     assert len(parents) == 1 and len(runs) == 3
     parent = parents[0]
@@ -136,7 +138,7 @@ def test_the_same_command_again_reopens_its_parent_and_skips_the_finished_jobs(s
     parent = next(r for r in runs if "multirun_key" in r.data.tags)
     result = multirun(uri, tmp)
     assert result.returncode == 0, result.stderr[-3000:]
-    assert "2 already finished (skipped)" in result.stderr
+    assert "2 already finished (not launched)" in result.stderr
     again = client.search_runs([experiment])
     assert sorted(r.info.run_id for r in again) == sorted(r.info.run_id for r in runs)  # no new run
     assert client.get_run(parent.info.run_id).info.status == "FINISHED"
