@@ -1,12 +1,11 @@
 """The MLflow UI as users see it: ``make server`` on a free port, a 2-job smoke multirun logging to
-it, then headless Chromium on the runs page (the parent and both children, by name), a child's
+it, then headless Chromium (Playwright) on the runs page (the parent and both children, by name), a child's
 run page (its description, metric charts) and its evaluation video, which the browser loads and
 whose length it reports. The server is stopped at the end and its port closed.
 
 ``CGTHWM_UI_SCREENSHOTS=reports/ui`` also keeps the screenshots there (docs/tracking.md shows them)."""
 from __future__ import annotations
 
-import asyncio
 import os
 import shutil
 from pathlib import Path
@@ -15,7 +14,7 @@ import numpy as np
 import pytest
 from mlflow.tracking import MlflowClient
 
-from tests.browser import Chromium
+from tests.browser import chromium_page
 from tests.helpers import mlflow_server, port_open, run_platform
 
 pytestmark = pytest.mark.integration
@@ -82,35 +81,36 @@ def test_the_evaluation_video_is_an_mp4_of_one_episode(served_multirun):
     assert child.data.metrics["perf/video_s"] > 0
 
 
-async def _browse(uri: str, experiment: str, parent: str, child: str, out: Path) -> dict:
+def _browse(uri: str, experiment: str, parent: str, child: str, out: Path) -> dict:
     seen = {}
-    async with Chromium(1920, 1000) as page:
-        await page.goto(f"{uri}/#/experiments/{experiment}/runs")
-        await page.wait_for("document.body.innerText.includes('sac-point_mass multirun seed=0,1')")
-        await page.evaluate("document.querySelector('[data-component-id=\"mlflow.assistant.chat_panel.close\"]')"
-                            "?.click()")  # the assistant's panel would cover the table
+    with chromium_page(1920, 1000) as page:
+        page.set_default_timeout(60_000)
+        text = "document.body.innerText"
+        page.goto(f"{uri}/#/experiments/{experiment}/runs")
+        page.wait_for_function(f"{text}.includes('sac-point_mass multirun seed=0,1')")
+        close = page.locator('[data-component-id="mlflow.assistant.chat_panel.close"]')
+        if close.count():
+            close.first.click()  # the assistant's panel would cover the table
         # A parent's children are folded under it: unfold them, as a user does with its "+"
-        await page.evaluate("document.querySelector('button[data-component-id*=\"runnamecellrenderer\"]').click()")
-        seen["runs"] = await page.wait_for(
-            f"document.body.innerText.includes('{RUN_NAME.format(0)}') && "
-            f"document.body.innerText.includes('{RUN_NAME.format(1)}') && document.body.innerText")
-        await page.screenshot(out / "runs.png")
+        page.locator('button[data-component-id*="runnamecellrenderer"]').first.click()
+        page.wait_for_function(f"{text}.includes('{RUN_NAME.format(0)}') && {text}.includes('{RUN_NAME.format(1)}')")
+        seen["runs"] = page.inner_text("body")
+        page.screenshot(path=out / "runs.png")
 
-        await page.goto(f"{uri}/#/experiments/{experiment}/runs/{child}")
-        seen["overview"] = await page.wait_for("document.body.innerText.includes('Description') && "
-                                               "document.body.innerText.includes('eval/return') && "
-                                               "document.body.innerText")
-        await page.screenshot(out / "run_overview.png")
+        page.goto(f"{uri}/#/experiments/{experiment}/runs/{child}")
+        page.wait_for_function(f"{text}.includes('Description') && {text}.includes('eval/return')")
+        seen["overview"] = page.inner_text("body")
+        page.screenshot(path=out / "run_overview.png")
 
-        await page.goto(f"{uri}/#/experiments/{experiment}/runs/{child}/model-metrics")
-        seen["charts"] = await page.wait_for("document.querySelectorAll('.js-plotly-plot').length >= 4 && "
-                                             "document.body.innerText")
-        await page.screenshot(out / "run_metrics.png")
+        page.goto(f"{uri}/#/experiments/{experiment}/runs/{child}/model-metrics")
+        page.wait_for_function("document.querySelectorAll('.js-plotly-plot').length >= 4")
+        seen["charts"] = page.inner_text("body")
+        page.screenshot(path=out / "run_metrics.png")
 
-        await page.goto(f"{uri}/#/experiments/{experiment}/runs/{child}/artifacts/videos/eval_00000300.mp4")
-        seen["video"] = await page.wait_for("(v => v && v.readyState >= 1 && [v.duration, v.videoWidth, "
-                                            "v.videoHeight])(document.querySelector('video'))")
-        await page.screenshot(out / "run_video.png")
+        page.goto(f"{uri}/#/experiments/{experiment}/runs/{child}/artifacts/videos/eval_00000300.mp4")
+        seen["video"] = page.wait_for_function("(v => v && v.readyState >= 1 && [v.duration, v.videoWidth, "
+                                               "v.videoHeight])(document.querySelector('video'))").json_value()
+        page.screenshot(path=out / "run_video.png")
     return seen
 
 
@@ -118,7 +118,7 @@ def test_the_ui_lists_the_parent_and_children_and_shows_a_childs_charts_and_vide
     uri, _, experiment, runs, tmp = served_multirun
     parent = next(r for r in runs if "multirun_key" in r.data.tags).info.run_id
     child = next(r for r in runs if r.info.run_name == RUN_NAME.format(0)).info.run_id
-    seen = asyncio.run(_browse(uri, experiment, parent, child, tmp))
+    seen = _browse(uri, experiment, parent, child, tmp)
 
     assert "3 matching runs" in seen["runs"]
     assert seen["runs"].index("multirun seed=0,1") < seen["runs"].index(RUN_NAME.format(1))  # the parent first
