@@ -14,7 +14,7 @@ HOST ?= 127.0.0.1
 PORT ?= 5000
 SERVER_STORE ?= $(CURDIR)/mlruns/server
 BACKEND_STORE ?= sqlite:///$(SERVER_STORE)/mlflow.db
-FIGURE_ARGS := $(if $(EXPERIMENT),--experiment $(EXPERIMENT)) $(if $(TRACKING_URI),--tracking-uri $(TRACKING_URI)) $(if $(OUT),--out $(OUT))
+FIGURE_ARGS := $(if $(EXPERIMENT),--experiment $(EXPERIMENT)) $(if $(TRACKING_URI),--tracking-uri $(TRACKING_URI)) $(if $(OUT),--out $(OUT)) $(if $(METRIC),--metric $(METRIC)) $(if $(TIER),--tier $(TIER))
 
 .PHONY: setup run test figures ui server clean
 

@@ -242,6 +242,7 @@ def _report(*args) -> subprocess.CompletedProcess:
     (["--tracking-uri", "http://127.0.0.1:9"], "MLflow server http://127.0.0.1:9 is unreachable"),
     (["--tracking-uri", "sqlite:///{tmp}/missing/mlflow.db"], "no MLflow store at {tmp}/missing/mlflow.db"),
     (["--bootstrap-reps", "0"], "--bootstrap-reps must be at least 1 (got 0)"),
+    (["--tier", "impossible"], "--tier impossible: ComplexPeg-Hole's tiers are easy, medium, hard"),
 ])
 def test_bad_input_stops_in_one_line(tmp_path, args, message):
     MlflowClient(sqlite_uri(tmp_path / "empty.db")).search_experiments()  # an existing store without runs
@@ -341,3 +342,17 @@ def test_a_run_without_the_params_the_curves_need_is_left_out_and_named(tmp_path
     assert pd.read_csv(out / "fig4_complex_peg_hole.csv").groupby("label").n.max()["CG-THWM (ours)"] == 2
     assert "left out, not drawn: 1 finished without budget.eval_every" in (out / "results.md").read_text()
 
+
+
+def test_metric_and_tier_pick_what_is_drawn(fig6_store, tmp_path):
+    uri, _, _ = fig6_store
+    build.report(["fig6_ablations"], data.MlflowSource(uri), tmp_path, reps=50, metric="eval/easy/success_once",
+                 tier="hard")
+    out = tmp_path / "fig6_ablations" / "paper"
+    easy = pd.read_csv(out / "fig6_ablations_eval_easy_success_once.csv")
+    full = easy[easy.label == "full method"].sort_values("step")
+    np.testing.assert_allclose(full["mean"], np.mean([np.clip(known_success(0, s) + 0.1, 0, 1) for s in range(5)], axis=0))
+    assert (out / "fig6_ablations_eval_easy_success_once.png").is_file()
+    assert set(pd.read_csv(out / "fig6_ablations_tiers.csv").tier) == {"hard"}
+    with pytest.raises(data.ReportError, match="--metric eval/nothing: no run of fig6_ablations"):
+        build.report(["fig6_ablations"], data.MlflowSource(uri), tmp_path, reps=50, metric="eval/nothing")

@@ -2,7 +2,8 @@
 
 For each experiment (conf/experiment/, or an MLflow experiment launched without one) and each
 budget its runs used, writes under ``--out`` (reports/figures/) ``<experiment>/<budget>/``:
-``<experiment>.{png,pdf,csv}`` (success against steps; ``_tiers`` per ComplexPeg-Hole tier; ``_return`` the return
+``<experiment>.{png,pdf,csv}`` (success against steps; ``_tiers`` per ComplexPeg-Hole tier, ``--tier`` one of
+them; ``_<metric>`` with ``--metric``; ``_return`` the return
 beside holding still's), ``claims.{md,csv}`` (an experiment's declared claims),
 ``profiles.{png,csv}``, ``results.{md,tex,csv}``, ``table1.{md,tex}`` and ``runs.csv``; and
 ``index.md`` listing them with the run ids and commits they were drawn from.
@@ -41,12 +42,16 @@ def _left_out(table) -> str:
     return ("left out, not drawn: " + ", ".join(found)) if found else ""
 
 
-def write_experiment(design: Design, runs, budget: str, out: Path, reps: int) -> list[Path]:
-    """Every figure and table of one experiment at one budget; returns the files written."""
+def write_experiment(design: Design, runs, budget: str, out: Path, reps: int, metric: str | None = None,
+                     tier: str | None = None) -> list[Path]:
+    """Every figure and table of one experiment at one budget; returns the files written. ``metric``:
+    also its curves (``<experiment>_<metric>``); ``tier``: the tier panels show that one only."""
     out.mkdir(parents=True, exist_ok=True)
     per_row = {row.label: len(stats.row_runs(runs, row)) for row in design.rows}
-    tiers = [t for t in TIERS if f"eval/{t}/{SUCCESS}" in runs.curves]
+    tiers = [t for t in TIERS if f"eval/{t}/{SUCCESS}" in runs.curves and tier in (None, t)]
     paths = _write_curves(design, runs, budget, out, per_row, tiers)
+    if metric is not None:
+        paths += _write_metric(design, runs, budget, out, per_row, metric)
     paths += _write_results(design, runs, budget, out, per_row, tiers, reps)
     if design.claims:
         claims = stats.claims(design, runs, reps)
@@ -93,6 +98,20 @@ def _write_curves(design: Design, runs, budget: str, out: Path, per_row: dict, t
     return paths
 
 
+def _write_metric(design: Design, runs, budget: str, out: Path, per_row: dict, metric: str) -> list[Path]:
+    """``--metric``: any metric the runs logged per evaluation, against steps."""
+    if not len(runs.curves.get(metric, [])):
+        raise ReportError(f"--metric {metric}: no run of {design.name} (budget={budget}) logged it; e.g. "
+                          f"--metric eval/return or eval/success_at_end (the keys are in docs/tracking.md)")
+    summary = stats.summarize(design, runs, metric, stats.step_grid(runs.table[runs.table.used]))
+    stem = out / f"{design.name}_{metric.replace('/', '_')}"
+    summary.to_csv(stem.with_suffix(".csv"), index=False)
+    bounded = summary["mean"].between(0, 1).all()  # a rate keeps the success figures' axis
+    figure = figures.curves_figure(design, {"": summary}, per_row, budget, _left_out(runs.table), ylabel=metric,
+                                   ylim=(-0.03, 1.03) if bounded else None)
+    return figures.save(figure, stem) + [stem.with_suffix(".csv")]
+
+
 def _write_results(design: Design, runs, budget: str, out: Path, per_row: dict, tiers: list[str],
                    reps: int) -> list[Path]:
     """Final success: a results block overall and one per tier; performance profiles overall."""
@@ -137,9 +156,12 @@ def _index_section(design: Design, budget: str, runs, paths: list[Path], out: Pa
     return "\n".join(lines) + "\n"
 
 
-def report(experiments: list[str] | None, source, out: Path, reps: int) -> list[Path]:
+def report(experiments: list[str] | None, source, out: Path, reps: int, metric: str | None = None,
+           tier: str | None = None) -> list[Path]:
     """Writes every figure and table; ``experiments`` None: every experiment in the store with a finished run.
-    ``source``: an MlflowSource or an ExportedSource."""
+    ``source``: an MlflowSource or an ExportedSource; ``metric``, ``tier``: as ``write_experiment``."""
+    if tier is not None and tier not in TIERS:
+        raise ReportError(f"--tier {tier}: ComplexPeg-Hole's tiers are {', '.join(TIERS)}")
     uri = source.where
     declared = declared_experiments()
     in_store = source.experiments()
@@ -167,9 +189,9 @@ def report(experiments: list[str] | None, source, out: Path, reps: int) -> list[
             continue
         design = design or adhoc_design(name, table)
         for budget in sorted(finished.budget.unique()):
-            runs = load_runs(source, table[table.budget == budget])
+            runs = load_runs(source, table[table.budget == budget], extra=(metric,) if metric else ())
             target = out / design.name / budget
-            paths = write_experiment(design, runs, budget, target, reps)
+            paths = write_experiment(design, runs, budget, target, reps, metric, tier)
             written += paths
             sections.append(_index_section(design, budget, runs, paths, out))
     if not written:
@@ -188,6 +210,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--tracking-uri", help="default: the config's tracking.uri (the embedded store)")
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT)
     parser.add_argument("--bootstrap-reps", type=int, default=2000, help="stratified-bootstrap resamples")
+    parser.add_argument("--metric", help="also draw this evaluation metric against steps (e.g. eval/return, "
+                        "eval/success_at_end): <experiment>_<metric>.png")
+    parser.add_argument("--tier", help="the tier panels show this ComplexPeg-Hole tier only (easy, medium, hard)")
     parser.add_argument("--export", type=Path, metavar="FOLDER", help="instead of drawing: write the --experiment's "
                         "runs and metric histories into FOLDER (runs.csv, metrics.csv.gz)")
     parser.add_argument("--from", dest="source", type=Path, metavar="FOLDER",
@@ -208,7 +233,7 @@ def main(argv: list[str] | None = None) -> None:
             written = source.export(args.experiment[0], args.export)
             print(f"exported {args.experiment[0]} from {source.where}: {', '.join(map(str, written))}")
             return
-        paths = report(args.experiment, source, args.out, args.bootstrap_reps)
+        paths = report(args.experiment, source, args.out, args.bootstrap_reps, args.metric, args.tier)
     except ReportError as exc:
         print(f"error: {exc}", file=sys.stderr)
         raise SystemExit(2)

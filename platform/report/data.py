@@ -269,12 +269,12 @@ def _rest_histories(store, run_ids: list[str], key: str, per_request: int = 40) 
     return points
 
 
-def load_runs(source, table: pd.DataFrame) -> Runs:
+def load_runs(source, table: pd.DataFrame, extra: tuple[str, ...] = ()) -> Runs:
     """The used runs' success curves (``source``: an MlflowSource or ExportedSource): overall and, where
-    logged, per tier; their return, and holding still's on the same evaluation episodes."""
+    logged, per tier; their return, holding still's on the same evaluation episodes, and ``extra``."""
     used = table[table.used].run_id.tolist()
     runs = Runs(table)
-    for key in [f"eval/{SUCCESS}", *CLAIM_METRICS, STILL_RETURN] + [f"eval/{tier}/{SUCCESS}" for tier in TIERS]:
+    for key in [f"eval/{SUCCESS}", *CLAIM_METRICS, STILL_RETURN, *extra] + [f"eval/{tier}/{SUCCESS}" for tier in TIERS]:
         if key in runs.curves:
             continue
         history = source.histories(used, key) if used else pd.DataFrame(columns=["run_id", "step", "value"])
