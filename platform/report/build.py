@@ -77,7 +77,7 @@ def _write_curves(design: Design, runs, budget: str, out: Path, per_row: dict, t
     overall.to_csv(out / f"{design.name}.csv", index=False)
     scope = ", all tiers" if tiers else ""
     figure = figures.curves_figure(design, {"all tiers" if tiers else "": overall}, per_row, budget, left_out,
-                                   ylabel=f"evaluation success rate (eval/{SUCCESS}{scope})")
+                                   ylabel=f"success rate (eval/{SUCCESS}{scope})")
     paths = figures.save(figure, out / design.name) + [out / f"{design.name}.csv"]
     if RETURN in runs.curves and len(runs.curves[RETURN]):  # the return, beside holding still's
         returns = stats.summarize(design, runs, RETURN, grid)
@@ -85,7 +85,7 @@ def _write_curves(design: Design, runs, budget: str, out: Path, per_row: dict, t
         still = runs.curves.get(STILL_RETURN)
         floor = float(still.value.mean()) if still is not None and len(still) else None
         figure = figures.curves_figure(design, {"all tiers" if tiers else "": returns}, per_row, budget, left_out,
-                                       ylabel=f"evaluation return ({RETURN}{scope})", ylim=None, floor=floor)
+                                       ylabel=f"return ({RETURN}{scope})", ylim=None, floor=floor)
         paths += figures.save(figure, out / f"{design.name}_return") + [out / f"{design.name}_return.csv"]
     if tiers:
         panels = {f"tier: {t}": stats.summarize(design, runs, f"eval/{t}/{SUCCESS}", grid) for t in tiers}
@@ -93,7 +93,7 @@ def _write_curves(design: Design, runs, budget: str, out: Path, per_row: dict, t
             summary.insert(0, "tier", tier)
         pd.concat(panels.values()).to_csv(out / f"{design.name}_tiers.csv", index=False)
         figure = figures.curves_figure(design, panels, per_row, budget, left_out,
-                                       ylabel=[f"evaluation success rate (eval/{t}/{SUCCESS})" for t in tiers])
+                                       ylabel=[f"success rate (eval/{t}/{SUCCESS})" for t in tiers])
         paths += figures.save(figure, out / f"{design.name}_tiers") + [out / f"{design.name}_tiers.csv"]
     return paths
 

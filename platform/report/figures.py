@@ -4,6 +4,8 @@ where evaluated, and performance profiles. Each figure's heading says the experi
 what is shaded; each row's legend entry its seeds."""
 from __future__ import annotations
 
+import textwrap
+
 import numpy as np
 import pandas as pd
 
@@ -64,7 +66,9 @@ def curves_figure(design: Design, panels: dict[str, pd.DataFrame], runs_per_row:
         ax.set_title(title)
         ax.set_ylabel(label)
     heading = f"{design.figure + ': ' if design.figure else ''}{design.title} (budget={budget})"
-    fig.suptitle("\n".join([heading, f"mean over seeds (n per row in the legend); shaded: {BAND}"]
+    caption = f"mean over seeds (n per row in the legend); shaded: {BAND}"
+    width = 80 * len(panels)  # characters a line at this font size and figure width
+    fig.suptitle("\n".join(textwrap.wrap(heading, width) + textwrap.wrap(caption, width)
                            + ([left_out] if left_out else [])), fontsize=9)
     handles, labels = axes[0][0].get_legend_handles_labels()
     order = np.argsort([0 if "(ours)" in lab else 1 for lab in labels], kind="stable")  # ours first
