@@ -7,7 +7,8 @@ import time
 import pytest
 
 from platform import tracking
-from platform.status import render, sweep_cells
+from platform.progress import summary
+from platform.status import sweep_jobs
 from platform.tracking import JOB_RUNS  # the jobs' runs, not a multirun's parent
 from tests.helpers import ROOT, sqlite_uri, start_platform
 
@@ -64,7 +65,7 @@ def test_a_preempted_job_requeues_resumes_and_finishes_as_one_run(slurm, tmp_pat
         time.sleep(0.2)
     # Read here, not by a status process: the requeued job is back RUNNING within seconds, and a new
     # process's start-up lost that race in a slow hour. `after` goes through the command.
-    before = render(sweep_cells(sweep, uri))
+    before = summary(sweep_jobs(sweep, uri), in_sweep=False)
 
     assert sweep_job.wait(timeout=900) == 0, (tmp_path / "sweep.log").read_text()[-3000:]
     after = _status(sweep, uri)
@@ -87,6 +88,7 @@ def test_a_preempted_job_requeues_resumes_and_finishes_as_one_run(slurm, tmp_pat
     assert "REQUEUED" in states and states[-1] == "COMPLETED", states
 
     assert "1 killed" in before.splitlines()[0] and "missing" not in before, before
-    assert "sac / none         killed 100/300" in before, before
+    assert any(line.startswith("sac / none / seed") and " killed " in line and " 100/300 " in line
+               for line in before.splitlines()), before
     assert "4 finished" in after, after
     print("status before the preemption:\n" + before + "\nafter:\n" + after)
